@@ -253,6 +253,48 @@ def test_a_design_that_cannot_meet_the_ms_limit_says_so(g1_reference):
     assert not res.new.feasible
 
 
+class FirstOrderLag:
+    """K/(T s + 1) described by its frequency response only (what design reads with plant and data given)."""
+
+    delay = 0.0
+
+    def __init__(self, k, t):
+        self.k, self.t = k, t
+
+    def frequency_response(self, w):
+        return self.k / (1j * np.asarray(w, dtype=float) * self.t + 1.0)
+
+    def static_gain(self):
+        return self.k
+
+
+def test_a_design_on_a_plant_given_by_its_exact_pulses_and_frequency_response_is_the_models_design():
+    # Two decoupled lags, once as FractionalModel and once as exact ZOH pulses
+    # p[m] = K (1 - a) a^(m - 1), a = e^(-h/T), with G_d(z) = K (1 - a) / (z - a).
+    lags = {'g11': (2.0, 5.0), 'g22': (-0.5, 12.0)}
+    h, steps = H, tuning.StepSequence((1.0, 1.0), 60.0)
+    loops = tuning.LoopSettings(h, (tuning.PidSettings(1.0, 0.1), tuning.PidSettings(-1.0, -0.05)))
+    models = decoupled(*(FractionalModel.single_pole(k, t, 1.0, 1.0) for k, t in lags.values()))
+    duck = {**models, **{name: FirstOrderLag(*lag) for name, lag in lags.items()}}
+    n = steps.indices(h)[2]
+    pulses = np.zeros((2, 2, n))
+    w = tuning.frequency_grid(models, h)
+    g = np.zeros((2, 2, w.size), dtype=complex)
+    for i, (k, t) in enumerate(lags.values()):
+        a = math.exp(-h / t)
+        pulses[i, i, 1:] = k * (1 - a) * a ** np.arange(n - 1)
+        g[i, i] = k * (1 - a) / (np.exp(1j * w * h) - a)
+    options = tuning.DesignOptions(steps=steps, maxiter=15, reference='none')
+    reference = tuning.blt(models, loops)
+    ours = tuning.design(duck, loops, options, reference, tuning.SampledPlant(pulses, h),
+                         tuning.FrequencyData(w, g, h))
+    theirs = tuning.design(models, loops, options, reference)
+    assert ours.ok and theirs.ok, (ours.reasons, theirs.reasons)
+    assert ours.new.robustness.ms == pytest.approx(theirs.new.robustness.ms, rel=5e-3)
+    assert ours.new.performance.iae == pytest.approx(theirs.new.performance.iae, rel=2e-2)
+    assert ours.old.performance.iae == pytest.approx(theirs.old.performance.iae, rel=1e-4)
+
+
 @pytest.mark.parametrize('kwargs, match', [
     ({'ms_max': 1.0}, 'ms_max must be > 1'),
     ({'ms_max': (1.5, 0.9)}, 'ms_max must be > 1'),

@@ -1650,7 +1650,8 @@ class _Problem:
 
 
 def design(models, loops: LoopSettings, options: DesignOptions | None = None,
-           reference: BltResult | None = None) -> TuningResult:
+           reference: BltResult | None = None, plant: SampledPlant | None = None,
+           data: FrequencyData | None = None) -> TuningResult:
     """
     Design both loops' PIDs jointly on the identified model (module docstring, *The design*).
 
@@ -1664,6 +1665,11 @@ def design(models, loops: LoopSettings, options: DesignOptions | None = None,
     reference : BltResult, optional
         The BLT settings to compare with (e.g. from the relay record); default: :func:`blt` on the
         model (``options.reference == 'model'``).
+    plant, data : SampledPlant, FrequencyData, optional
+        The sampled plant and its frequency grid (built from ``models`` when not given): another
+        description of the same plant, e.g. an exact linearisation, whose ``models`` then only
+        need ``frequency_response``, ``static_gain`` and ``delay`` (and ``options.steps`` and a
+        ``reference`` are needed, which are otherwise derived from the fractional elements).
 
     Returns
     -------
@@ -1675,8 +1681,10 @@ def design(models, loops: LoopSettings, options: DesignOptions | None = None,
     steps = options.step_sequence(models, loops.pairing)
     h = loops.sample_time
     n = steps.indices(h)[2]
-    plant = SampledPlant.from_models(models, h, n)
-    data = FrequencyData.build(models, loops.pairing, h)
+    if plant is None or plant.samples < n:
+        plant = SampledPlant.from_models(models, h, n)
+    if data is None:
+        data = FrequencyData.build(models, loops.pairing, h)
     notes = []
     if reference is None and options.reference == 'model':
         try:
