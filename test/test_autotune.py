@@ -1,5 +1,5 @@
 """
-Launch-free tests of the tuner's ``autotune`` service on G1 in lockstep (issue 7, "Done when").
+Launch-free tests of the tuner's ``autotune`` service on G1 and the TRMS in lockstep (issue 7, "Done when").
 
 The five nodes run in one process, each on its own SingleThreadedExecutor thread, in a private
 context on a reserved DDS domain under a namespace of their own (``conftest.py``), with the
@@ -7,10 +7,11 @@ shipped settings of ``test_graph.py``: trms_sim (G1, lockstep), relay_pid (G1, s
 the recorder (M = 512) and the identifier (structure fo1), plus the tuner.  One ``autotune``
 call, made before the loops have settled (the tuner calls ``start_experiment`` again until
 relay_pid takes it), runs the experiment, the fit, the design and the two verification runs.
+The TRMS test runs the shipped TRMS experiment (fo2, M = 4096) and calls ``autotune`` twice:
+about 5 min of wall time, the fit and the designs in child processes.
 """
 
 import json
-import os
 import pathlib
 import re
 import threading
@@ -80,13 +81,40 @@ class Probe(Node):
         with self.lock:
             self.states.append((s.message, {kv.key: kv.value for kv in s.values}.get('reason', '')))
 
-    def ended(self):
-        with self.lock:
-            return bool(self.results) or any(m == 'failed' for m, _ in self.states)
+
+def autotune_once(probe, pid, tuner, call, wait, trms):
+    """One autotune call to its tuning_result: relay_pid's gains and setpoints after it, the result, wall s."""
+    with probe.lock:
+        before = (len(probe.results), len(probe.states))
+    called = time.monotonic()
+    answer = call(probe.autotune, Trigger.Request())
+    assert answer.success and answer.message.startswith('started'), answer.message
+    again = call(probe.autotune, Trigger.Request())
+    assert not again.success and 'running' in again.message
+    busy = call(probe.tune, Trigger.Request())
+    assert not busy.success
+
+    def ended():
+        with probe.lock:
+            return len(probe.results) > before[0] or any(m == 'failed' for m, _ in probe.states[before[1]:])
+    assert wait(ended, RESULT_TIMEOUT * (4 if trms else 1)), f'no tuning_result; status {probe.states[-3:]}'
+    wall = time.monotonic() - called
+    assert len(probe.results) > before[0], f'no tuning_result; status {probe.states[-3:]}'
+    assert wait(lambda: probe.states[-1][0] != 'autotuning', 5.0)
+    gains = {loop: tuple(pid.get_parameter(f'{loop}.{k}').value for k in ('kp', 'ki', 'kd')) for loop in OLD}
+    setpoints = {k: pid.get_parameter(k).value for k in SETPOINTS | TRMS_PROBES}
+    assert not tuner._autotuning
+    return gains, setpoints, probe.results[-1], wall
 
 
-def run_autotune(ros_context, namespace, spin, wait, call, tmp_path, plant='g1', **tuner_params):
-    """Run the five nodes, call autotune once; return relay_pid's gains and setpoints after, result, probe, wall s."""
+def run_autotune(ros_context, namespace, spin, wait, call, tmp_path, plant='g1', structure='fo1', again=None,
+                 **tuner_params):
+    """
+    Run the five nodes, call autotune once; return relay_pid's gains and setpoints after, result, probe, wall s.
+
+    ``again``: tuner parameters to set after the first call, then a second call; its gains,
+    setpoints, result and wall time come back too, as a second tuple.
+    """
     ros = ['--ros-args', '--params-file']
     trms = plant == 'trms'
     pid = RelayPidNode(context=ros_context, namespace=namespace,
@@ -96,7 +124,7 @@ def run_autotune(ros_context, namespace, spin, wait, call, tmp_path, plant='g1',
                                                  Parameter('pre_window', value=73.0 if trms else 300.0),
                                                  Parameter('bag_directory', value=str(tmp_path))])
     identifier = IdentifierNode(context=ros_context, namespace=namespace, cli_args=ros + [str(IDENTIFIER_CONFIG)],
-                                parameter_overrides=[Parameter('structure', value='fo1')])
+                                parameter_overrides=[Parameter('structure', value=structure)])
     params = {'maxiter': 15, 'auto': False, 'autotune.retry_period': 0.2, **tuner_params}
     tuner = TunerNode(context=ros_context, namespace=namespace,
                       parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
@@ -107,21 +135,11 @@ def run_autotune(ros_context, namespace, spin, wait, call, tmp_path, plant='g1',
         # the TRMS: after its probe steps (the experiment's t0 is 130 s); G1: at once
         start = 130.0 if trms else 1.0
         assert wait(lambda: sim.sim_time >= start, 30.0 + start / 2.0), f'sim at {sim.sim_time} s'
-        called = time.monotonic()
-        answer = call(probe.autotune, Trigger.Request())
-        assert answer.success and answer.message.startswith('started'), answer.message
-        again = call(probe.autotune, Trigger.Request())
-        assert not again.success and 'running' in again.message
-        busy = call(probe.tune, Trigger.Request())
-        assert not busy.success
-        assert wait(probe.ended, RESULT_TIMEOUT * (4 if trms else 1)), f'no tuning_result; status {probe.states[-3:]}'
-        wall = time.monotonic() - called
-        assert probe.results, f'no tuning_result; status {probe.states[-3:]}'
-        assert wait(lambda: probe.states[-1][0] != 'autotuning', 5.0)
-        gains = {loop: tuple(pid.get_parameter(f'{loop}.{k}').value for k in ('kp', 'ki', 'kd')) for loop in OLD}
-        setpoints = {k: pid.get_parameter(k).value for k in SETPOINTS | TRMS_PROBES}
-        assert not tuner._autotuning
-    return gains, setpoints, probe.results[-1], probe, wall
+        gains, setpoints, result, wall = autotune_once(probe, pid, tuner, call, wait, trms)
+        if again is None:
+            return gains, setpoints, result, probe, wall
+        assert tuner.set_parameters([Parameter(k, value=v) for k, v in again.items()])[0].successful
+        return (gains, setpoints, result, probe, wall), autotune_once(probe, pid, tuner, call, wait, trms)
 
 
 def test_autotune_on_g1_keeps_better_gains_measured_as_predicted(ros_context, namespace, spin, wait, call,
@@ -164,6 +182,35 @@ def test_autotune_restores_the_old_gains_when_the_verification_is_not_good_enoug
     assert setpoints == {**SETPOINTS, **TRMS_PROBES}
 
 
+def test_autotune_aborts_the_new_gains_verification_when_the_loops_leave_the_prediction(
+        ros_context, namespace, spin, wait, call, tmp_path):
+    # Measured and predicted agree to about 1e-4 of a step on G1: a bound of 1e-6 of a step trips
+    # right after the first step, and the old gains go back before the run ends.
+    gains, setpoints, result, probe, _ = run_autotune(ros_context, namespace, spin, wait, call, tmp_path,
+                                                      **{'autotune.abort_deviation': 1e-6})
+    report = result['autotune']
+    assert not report['kept'] and report['restored'] and probe.states[-1][0] == 'restored'
+    assert 'verification of the new gains was aborted' in report['reason'], report['reason']
+    assert 'from its predicted response' in report['reason'] and 'old gains restored' in report['reason']
+    assert 'measured' in report['old'] and 'measured' not in report['new']
+    assert gains == OLD
+    assert setpoints == {**SETPOINTS, **TRMS_PROBES}
+
+
+def test_autotune_does_not_try_new_gains_when_the_model_mispredicts_the_running_loops(
+        ros_context, namespace, spin, wait, call, tmp_path):
+    # G1's model predicts the old loops' IAE to 1e-4: a tolerance of 1e-9 calls that a miss.
+    gains, setpoints, result, probe, _ = run_autotune(ros_context, namespace, spin, wait, call, tmp_path,
+                                                      **{'autotune.prediction_tolerance': 1e-9})
+    report = result['autotune']
+    assert not report['kept'] and not report['restored'] and probe.states[-1][0] == 'kept'
+    assert 'the model does not describe the running loops' in report['reason'], report['reason']
+    assert report['old']['ratio'] == pytest.approx(1.0, abs=1e-3)
+    assert 'measured' in report['old'] and 'measured' not in report['new']
+    assert gains == OLD
+    assert setpoints == {**SETPOINTS, **TRMS_PROBES}
+
+
 def test_autotune_keeps_the_old_gains_when_the_design_misses_the_ms_limit(
         ros_context, namespace, spin, wait, call, tmp_path):
     gains, _, result, probe, _ = run_autotune(ros_context, namespace, spin, wait, call, tmp_path,
@@ -175,28 +222,51 @@ def test_autotune_keeps_the_old_gains_when_the_design_misses_the_ms_limit(
     assert gains == OLD
 
 
-@pytest.mark.skipif(not os.environ.get('FRACID_TRMS_AUTOTUNE'),
-                    reason='about 2.5 min of wall time; set FRACID_TRMS_AUTOTUNE=1 to run it')
-def test_autotune_on_the_trms_keeps_only_gains_measured_better(ros_context, namespace, spin, wait, call, tmp_path):
-    # The nonlinear TRMS, the shipped experiment (probe steps at 60 s and 95 s, t0 = 130 s),
-    # structure fo1 for speed; verification steps of 0.05 rad (pitch) and 0.1 rad (yaw).
+def test_autotune_on_the_trms_keeps_gains_measured_better_then_restores_them_when_forced_to_fail(
+        ros_context, namespace, spin, wait, call, tmp_path):
+    # The nonlinear TRMS, the shipped experiment (probe steps at 60 s and 95 s, t0 = 130 s), the
+    # identifier's fo2 structure, verification steps of 0.05 rad (pitch) and 0.1 rad (yaw), and
+    # ms_max 2.5: at 1.6 no decentralised PID beats the shipped gains' IAE on this plant
+    # (BENCHMARKS.md, section 7; the shipped loops have Ms 3.74 / 2.80 on its exact linearisation).
+    # The second call, with an improvement of 100 % required, starts from the first one's gains
+    # and must put them back; it waits 75 s of rest first, so that its record (73 s before its
+    # t0) starts at rest, not in the first call's last setpoint change.  Its record has no probe
+    # steps, so its model is poor (it predicts the running loops' IAE at 11 times the measured):
+    # the prediction check is off, or it would not try the new gains at all.  They go back by the
+    # abort guard as a rule (measured: the pitch 0.12 rad off its prediction), else by the bound.
     shipped = flat_parameters(TRMS_PID_CONFIG)
-    gains, setpoints, result, probe, wall = run_autotune(
-        ros_context, namespace, spin, wait, call, tmp_path, plant='trms', steps=[0.05, 0.1])
+    first, second = run_autotune(ros_context, namespace, spin, wait, call, tmp_path, plant='trms', structure='fo2',
+                                 steps=[0.05, 0.1], ms_max=2.5,
+                                 again={'autotune.improvement_min': 1.0, 'autotune.rest_time': 75.0,
+                                        'autotune.prediction_tolerance': 0.0})
+    gains, setpoints, result, probe, wall = first
     report = result['autotune']
-    old, new = report['old']['measured'], report['new']['measured']
-    assert old['finite'] and new['finite']
-    if report['kept']:
-        assert new['iae_total'] < old['iae_total'] and probe.states[-1][0] == 'applied'
-        expected = {loop: tuple(report['new']['pids'][i][k] for k in ('kp', 'ki', 'kd')) for i, loop in enumerate(OLD)}
-    else:
-        assert report['restored'] and probe.states[-1][0] == 'restored' and 'old gains restored' in report['reason']
-        expected = {loop: tuple(shipped[f'{loop}.{k}'] for k in ('kp', 'ki', 'kd')) for loop in OLD}
-    assert [v for loop in OLD for v in gains[loop]] == pytest.approx([v for loop in OLD for v in expected[loop]])
+    assert report['kept'] and not report['restored'], report['reason']
+    old, new = report['old'], report['new']
+    assert [[p[k] for k in ('kp', 'ki', 'kd')] for p in old['pids']] == \
+        [[shipped[f'{loop}.{k}'] for k in ('kp', 'ki', 'kd')] for loop in OLD]
+    assert new['measured']['iae_total'] < 0.9 * old['measured']['iae_total']       # measured: -18 %
+    for key in ('old', 'new'):
+        assert report[key]['measured']['finite']
+        assert report[key]['ratio'] == pytest.approx(1.0, abs=0.15), (key, report[key])
+    assert max(new['ms']) <= 2.5 and max(new['measured']['overshoot']) <= 20.0
+    assert new['measured']['saturation_run'] == [0.0, 0.0]          # never at a limit
+    kept = {loop: tuple(new['pids'][i][k] for k in ('kp', 'ki', 'kd')) for i, loop in enumerate(OLD)}
+    assert [v for loop in OLD for v in gains[loop]] == pytest.approx([v for loop in OLD for v in kept[loop]])
     assert setpoints == {k: shipped[k] for k in setpoints}
-    print(f"\nTRMS autotune ({'kept' if report['kept'] else 'restored'}): measured IAE old {old['iae_total']:.4f}, "
-          f"new {new['iae_total']:.4f}; measured/predicted old {report['old']['ratio']:.3f}, "
-          f"new {report['new']['ratio']:.3f}; wall {wall:.1f} s")
+
+    gains, setpoints, result, wall_again = second
+    report = result['autotune']
+    assert not report['kept'] and report['restored'] and 'old gains restored' in report['reason'], report['reason']
+    assert probe.states[-1][0] == 'restored'
+    assert [p[k] for p in report['old']['pids'] for k in ('kp', 'ki', 'kd')] == \
+        pytest.approx([v for loop in OLD for v in kept[loop]])
+    assert [v for loop in OLD for v in gains[loop]] == pytest.approx([v for loop in OLD for v in kept[loop]])
+    assert setpoints == {k: shipped[k] for k in setpoints}
+    print(f"\nTRMS autotune: measured IAE shipped {old['measured']['iae_total']:.4f}, new "
+          f"{new['measured']['iae_total']:.4f} (kept); measured/predicted {old['ratio']:.3f} / {new['ratio']:.3f}; "
+          f"Ms {new['ms'][0]:.3f} / {new['ms'][1]:.3f}; wall {wall:.1f} s. Forced to fail: "
+          f"{report['reason']}; wall {wall_again:.1f} s")
 
 
 def test_verification_parameters_step_from_the_present_setpoints():

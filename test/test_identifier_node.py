@@ -60,6 +60,8 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 LATCHED_SUB = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 FO1 = [Parameter('structure', value='fo1')]
+#: For the tests that wrap the node's identify (CountingFits): the fit in the node's own thread.
+IN_THREAD = FO1 + [Parameter('fit_process', value=False)]
 FIT_TIMEOUT = 30.0      # one fo1 fit of G1 takes about 1 s; generous for a loaded CI machine
 E_F_LIMIT = 2.0         # percent, eq. 36 (issue 5 target)
 
@@ -266,7 +268,7 @@ def test_node_serves_services_parameters_and_datasets_while_a_fit_runs(
         graph, wait, call, monkeypatch):
     gate = threading.Event()
     fits = CountingFits(monkeypatch, gate=gate)
-    node, probe = graph()
+    node, probe = graph(IN_THREAD)
     a = g1_array()
     b = a[:, 100:]          # later starts of the same record: told apart by their length
     c = a[:, 50:]
@@ -358,7 +360,7 @@ def test_an_ill_posed_dataset_publishes_a_failure_and_no_model(graph, wait):
 
 def test_a_fit_that_did_not_converge_is_a_failure_and_the_last_model_stays(
         graph, wait, call, monkeypatch):
-    node, probe = graph()
+    node, probe = graph(IN_THREAD)
     probe.publish(g1_array())
     assert wait(lambda: probe.count(probe.models) == 1, FIT_TIMEOUT)
     held = probe.get(['model.y1.cost', 'model.g11.delay'])
@@ -387,7 +389,7 @@ def _relabelled(msg, labels):
 
 def test_malformed_datasets_are_dropped_and_the_node_keeps_working(graph, wait, monkeypatch):
     fits = CountingFits(monkeypatch)
-    node, probe = graph()
+    node, probe = graph(IN_THREAD)
     a = g1_array()
     nan = np.array(a)
     nan[3, 700] = np.nan
@@ -464,7 +466,7 @@ def test_the_shipped_config_loads_and_gives_the_core_defaults(ros_context):
 def test_shutdown_does_not_wait_for_a_running_fit(ros_context, spin, wait, monkeypatch, namespace):
     gate = threading.Event()
     fits = CountingFits(monkeypatch, gate=gate)
-    node = IdentifierNode(context=ros_context, namespace=namespace, parameter_overrides=FO1)
+    node = IdentifierNode(context=ros_context, namespace=namespace, parameter_overrides=IN_THREAD)
     probe = Probe(ros_context, namespace)
     try:
         with spin(ros_context, [node, probe]):
@@ -482,6 +484,23 @@ def test_shutdown_does_not_wait_for_a_running_fit(ros_context, spin, wait, monke
         gate.set()
     worker.join(FIT_TIMEOUT)
     assert not worker.is_alive()     # the fit ended quietly on a destroyed node
+
+
+def test_shutdown_ends_a_fit_running_in_its_child_process(ros_context, spin, wait, namespace):
+    node = IdentifierNode(context=ros_context, namespace=namespace, parameter_overrides=FO1)
+    probe = Probe(ros_context, namespace)
+    with spin(ros_context, [node, probe]):
+        assert wait(probe.connected, 10.0)
+        probe.publish(g1_array())
+        assert wait(lambda: node._call is not None and node._call._process is not None, 10.0)
+        child = node._call._process
+        assert child.poll() is None                 # the fit runs (the child imports for about 1 s)
+    t = time.monotonic()
+    node.destroy_node()
+    elapsed = time.monotonic() - t
+    probe.destroy_node()
+    assert child.poll() is not None and elapsed < identifier_node.WORKER_JOIN_TIMEOUT + 3.0
+    assert probe.count(probe.models) == 0
 
 
 def test_main_runs_the_node_as_a_process_and_ends_on_sigint(ros_context, wait, namespace):

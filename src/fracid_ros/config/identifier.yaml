@@ -18,3 +18,4 @@
     candidates: 0          # Sobol candidates per path (a power of two); 0 = 512
     local_starts: 8        # candidate pairs refined by local least squares
     seed: 0                # seed of the global search
+    fit_process: true      # each fit in a child process (its own interpreter and core); false: in the worker thread

@@ -2,8 +2,10 @@
 ROS 2 adapter of the single-step TITO identification (:func:`fracid_ros.core.identify`).
 
 The maths lives in :mod:`fracid_ros.core`; this node moves a ``dataset`` into the core, runs the
-fit in a worker thread (so that messages, services and parameter requests stay served while it
-runs) and publishes what comes out.
+fit in a worker (so that messages, services and parameter requests stay served while it runs)
+and publishes what comes out.  The worker is a thread that runs the fit in a child process
+(parameter ``fit_process``, default true; :mod:`fracid_ros.worker_process` says why), or in
+itself when ``fit_process`` is false.
 
 Interface (all names relative, so the node runs under a namespace; see ``interfaces.md``):
 
@@ -59,6 +61,7 @@ from fracid_ros.core.identification import IdentificationOptions
 from fracid_ros.core.identification import STRUCTURES
 from fracid_ros.core.identification import TRANSIENTS
 from fracid_ros.core.record import Record
+from fracid_ros.worker_process import ProcessCall
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import IntegerRange
@@ -245,6 +248,7 @@ class _Job:
         self.result = None
         self.error = None
         self.elapsed = 0.0
+        self.call = None              # the ProcessCall when the fit runs in a child process
 
 
 class IdentifierNode(Node):
@@ -284,6 +288,9 @@ class IdentifierNode(Node):
             self._settings[name] = self.declare_parameter(
                 name, default, _descriptor(name, spec)).value
         options_from_parameters(self._settings)  # raises ValueError naming a bad setting
+        self.declare_parameter('fit_process', True, ParameterDescriptor(
+            description='run each fit in a child process (its own interpreter and core), not in the '
+                        "node's worker thread; applies to the next fit"))
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
@@ -293,6 +300,7 @@ class IdentifierNode(Node):
         self._job = None              # the running fit
         self._queued = None           # (record, trigger) waiting for the running fit
         self._worker = None
+        self._call = None             # the running fit's child process, if any
         self._done_lock = threading.Lock()
         self._finished = []
         self._closing = False
@@ -347,6 +355,9 @@ class IdentifierNode(Node):
             self._fail(_Job(record, None, trigger), str(exc))
             return False
         job = _Job(record, options, trigger)
+        if self.get_parameter('fit_process').value:
+            job.call = ProcessCall(identify, record, options)
+            self._call = job.call
         self._job = job
         self._publish_status('running', job)
         self.get_logger().info(
@@ -362,7 +373,7 @@ class IdentifierNode(Node):
         """Run the core on ``job`` (worker thread); hand the outcome to the executor."""
         started = time.perf_counter()
         try:
-            job.result = identify(job.record, job.options)
+            job.result = job.call.result() if job.call is not None else identify(job.record, job.options)
         except (FracidError, ValueError) as exc:   # bad data or an ill-posed problem
             job.error = str(exc)
         except Exception as exc:  # noqa: B902 - a failed fit must never kill the node
@@ -511,6 +522,9 @@ class IdentifierNode(Node):
     def destroy_node(self):
         """Destroy the node without waiting more than WORKER_JOIN_TIMEOUT for a running fit."""
         self._closing = True
+        call = getattr(self, '_call', None)
+        if call is not None:
+            call.terminate()
         worker = getattr(self, '_worker', None)
         if worker is not None and worker.is_alive():
             worker.join(timeout=WORKER_JOIN_TIMEOUT)

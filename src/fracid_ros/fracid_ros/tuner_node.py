@@ -31,16 +31,20 @@ Interface (all names relative):
 * parameters: ``relay_pid``, ``auto`` (design on each new model), ``apply``, ``ms_max``,
   ``overshoot_max``, ``saturation_max`` (0: 5 % of a step segment), ``structure``, ``steps``
   (the step sizes by loop; empty: relay_pid's setpoint steps), ``segment`` (0: from the model),
-  ``maxiter``, ``seed``, ``service_timeout``; ``autotune.settle_time``, ``lead``,
+  ``maxiter``, ``seed``, ``service_timeout``, ``design_process`` (each design in a child
+  process: :mod:`fracid_ros.worker_process`); ``autotune.settle_time``, ``lead``,
   ``improvement_min``, ``start_timeout``, ``retry_period``, ``model_timeout``,
-  ``stall_timeout`` (each with its range and description).
+  ``stall_timeout``, ``rest_time``, ``prediction_tolerance``, ``abort_deviation`` (each with its
+  range and description).
 
 Autotune (issue 7): the service ``autotune`` (std_srvs/Trigger) answers at once and runs the
 whole sequence in a worker thread while the node goes on serving (a second call, ``tune`` and the
 ``auto`` design are refused meanwhile):
 
-1. ``start_experiment`` of relay_pid (called again every ``autotune.retry_period`` while it says
-   the loops have not settled, for at most ``autotune.start_timeout``), then the first ``model``
+1. ``autotune.rest_time`` of sim time after this node's last change to relay_pid's gains or
+   setpoints (a previous autotune's), then ``start_experiment`` of relay_pid (called again
+   every ``autotune.retry_period`` while it says the loops have not settled, for at most
+   ``autotune.start_timeout``), then the first ``model``
    that comes after it (``autotune.model_timeout``); relay_pid's ``stop_experiment`` if the
    relays are still in;
 2. ``autotune.settle_time`` of sim time for the loops to settle, the design on that model; a
@@ -52,12 +56,17 @@ whole sequence in a worker thread while the node goes on serving (a second call,
    of the state stamps, each command paired with its state in publish-time order) and scored
    with :func:`tuning.performance_from_record` (the prediction's definitions); relay_pid's
    setpoint parameters are put back as they were;
-4. the new gains applied, the settle time, the same verification; they are kept when the
-   measured total IAE is below ``(1 - autotune.improvement_min)`` times the old gains' and every
-   Ms within ``ms_max``, else the old gains go back in one set_parameters call;
+4. unless the old gains' measured IAE is off the predicted one by more than
+   ``autotune.prediction_tolerance`` (the model does not describe the loops: nothing is tried,
+   the old gains are kept), the new gains applied, the settle time, the same verification,
+   aborted as soon as an output is further from its predicted response than
+   ``autotune.abort_deviation`` times its loop's step (the old gains then go back at once); they
+   are kept when the measured total IAE is below ``(1 - autotune.improvement_min)`` times the old
+   gains' and every Ms within ``ms_max``, else the old gains go back in one set_parameters call;
 5. ``tuning_result`` carries the design's JSON plus ``autotune``: ``kept``, ``restored``,
    ``reason``, ``old`` and ``new`` each with ``pids``, ``predicted`` and ``measured`` (``iae``
-   by loop, ``iae_total``, ``overshoot``) and the predicted ``ms``, ``ratio`` (measured over
+   by loop, ``iae_total``, ``overshoot``, ``settled``, ``u_peak``, ``saturation_run``) and the
+   predicted ``ms``, ``ratio`` (measured over
    predicted total IAE), sim and wall times; one summary line goes to the log.  ``tuning_status``
    says ``autotuning`` (with the stage) while it runs, then ``applied`` (new gains kept),
    ``kept`` (design refused), ``restored`` (old gains back) or ``failed``.
@@ -76,11 +85,11 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from diagnostic_msgs.msg import KeyValue
 from fracid_ros import bag_io
 from fracid_ros.core import tuning
+from fracid_ros.worker_process import ProcessCall
 from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import IntegerRange
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.msg import ParameterEvent
-import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter import parameter_value_to_python
@@ -162,13 +171,18 @@ class _Failed(Exception):
     """The autotune cannot go on; the message says why."""
 
 
+class _Aborted(_Failed):
+    """The new gains' verification left the predicted response: the old gains go back at once."""
+
+
 class _Closing(Exception):
     """The node is being destroyed."""
 
 
 def _measured(perf):
     return {'iae': list(perf.iae), 'iae_total': perf.iae_total, 'overshoot': list(perf.overshoot),
-            'settled': list(perf.settled), 'finite': perf.finite}
+            'settled': list(perf.settled), 'u_peak': list(perf.u_peak),
+            'saturation_run': list(perf.saturation_run), 'finite': perf.finite}
 
 
 def _described(description, lo, hi):
@@ -223,6 +237,9 @@ class TunerNode(Node):
         self.declare_parameter('maxiter', 60, ParameterDescriptor(
             integer_range=[IntegerRange(from_value=1, to_value=10000, step=1)]))
         self.declare_parameter('seed', 0)
+        self.declare_parameter('design_process', True, ParameterDescriptor(
+            description='run each design in a child process (its own interpreter and core), not in '
+                        "the node's worker thread"))
         self.declare_parameter('service_timeout', 10.0, _range(0.0, 3600.0))
         self.declare_parameter('autotune.settle_time', 0.0, _described(
             'sim s the loops get to settle after the experiment and after new gains (0: one step segment)',
@@ -241,6 +258,15 @@ class TunerNode(Node):
             'wall s from the accepted start_experiment to the model', 0.0, 86400.0))
         self.declare_parameter('autotune.stall_timeout', 10.0, _described(
             'wall s without a new state that fails a wait in sim time', 0.1, 3600.0))
+        self.declare_parameter('autotune.rest_time', 0.0, _described(
+            "sim s since this node last changed relay_pid's gains or setpoints before an autotune starts "
+            "its experiment: the recorder's pre_window, so that a second autotune's record starts at rest", 0.0, 1e6))
+        self.declare_parameter('autotune.prediction_tolerance', 0.5, _described(
+            "the model must predict the old gains' measured IAE within this relative tolerance (measured / "
+            'predicted in [1 / (1 + tol), 1 + tol]) for the new gains to be tried (0: no check)', 0.0, 1e6))
+        self.declare_parameter('autotune.abort_deviation', 1.0, _described(
+            "abort the new gains' verification, and restore the old gains at once, when an output "
+            'leaves its predicted response by more than this many times its loop step (0: never)', 0.0, 1e6))
         if self.get_parameter('structure').value not in ('pid', 'pi'):
             self.destroy_node()
             raise ValueError(f"structure must be 'pid' or 'pi'; got {self.get_parameter('structure').value!r}")
@@ -251,6 +277,7 @@ class TunerNode(Node):
         self._worker = None
         self._closing = False
         self._done_lock = threading.Lock()
+        self._calls = set()           # designs running in child processes (ended on destroy)
         self._finished = []
         self._waiting_since = None
         self._pending = None            # (loops, steps) read, waiting for the worker
@@ -262,6 +289,8 @@ class TunerNode(Node):
         self._model_count = 0
         self._sim_time = None           # stamp of the last state (s)
         self._state_at = None           # wall (monotonic) time it came
+        self._y_latest = None           # the last state (t, y1, y2)
+        self._changed_at = None         # sim time of this node's last change to relay_pid
         self._experiment = ('', {}, 0)  # relay_pid's experiment_status: message, values, count
         self._recording = None          # list of (publish_ns, receive_ns, topic, value) while verifying
 
@@ -317,6 +346,7 @@ class TunerNode(Node):
         with self._lock:
             self._sim_time = sample[0]
             self._state_at = time.monotonic()
+            self._y_latest = sample
         self._keep(bag_io.STATE, sample, info)
 
     def _keep(self, topic, value, info):
@@ -403,10 +433,25 @@ class TunerNode(Node):
             steps=tuning.StepSequence(amplitudes, segment) if segment else None, amplitudes=amplitudes,
             maxiter=self.get_parameter('maxiter').value, seed=self.get_parameter('seed').value)
 
+    def _run_design(self, models, loops, options):
+        """:func:`tuning.design` in a child process (``design_process``) or in this thread."""
+        if not self.get_parameter('design_process').value:
+            return tuning.design(models, loops, options)
+        call = ProcessCall(tuning.design, models, loops, options)
+        with self._done_lock:
+            self._calls.add(call)
+        if self._closing:
+            call.terminate()
+        try:
+            return call.result()
+        finally:
+            with self._done_lock:
+                self._calls.discard(call)
+
     def _design(self, models, loops, options):
         """Worker thread: the design; the outcome goes back to the executor."""
         try:
-            outcome = tuning.design(models, loops, options)
+            outcome = self._run_design(models, loops, options)
         except Exception as exc:  # noqa: B902 - a failed design must never kill the node
             outcome = f'{type(exc).__name__}: {exc}'
         with self._done_lock:
@@ -457,8 +502,11 @@ class TunerNode(Node):
         self._busy = False
         state = 'applied' if applied else 'kept'
         self._publish_status(state, reason)
-        log = self.get_logger().info if applied else self.get_logger().warning
-        log(f'tuning {state}: {reason}')
+        # one call site per severity: rclpy refuses a call site whose severity changes
+        if applied:
+            self.get_logger().info(f'tuning {state}: {reason}')
+        else:
+            self.get_logger().warning(f'tuning {state}: {reason}')
 
     def _finish_failed(self, reason):
         self._busy = False
@@ -473,8 +521,9 @@ class TunerNode(Node):
         elif self._busy:
             response.message = 'a design is running; call again when tuning_status says applied, kept or failed'
         else:
-            self._autotuning = True
+            # the worker first, then the flag: a previous sequence's last line checks the worker
             self._autotune_worker = threading.Thread(target=self._autotune, name='tuner-autotune', daemon=True)
+            self._autotuning = True
             self._autotune_worker.start()
             response.success = True
             response.message = ('started: experiment, model, design, verification of the old and the new gains; '
@@ -494,7 +543,10 @@ class TunerNode(Node):
         except Exception as exc:  # noqa: B902 - a failed autotune must never kill the node
             self._autotune_failed(f'{type(exc).__name__}: {exc}')
         finally:
-            self._autotuning = False
+            # The result is out before this line runs, and a client may have started the next
+            # autotune meanwhile (measured): only this sequence's own flag may be cleared here.
+            if self._autotune_worker is threading.current_thread():
+                self._autotuning = False
 
     def _restore_old_gains(self):
         self._set(tuning.relay_pid_parameters(self._old_pids), 'restoring the old gains')
@@ -534,12 +586,23 @@ class TunerNode(Node):
         with self._lock:
             return self._sim_time, self._state_at
 
-    def _wait_sim(self, t_target, what):
-        """Wait until a state stamped t_target or later came; fail when states stop coming."""
+    def _wait_sim(self, t_target, what, guard=None):
+        """
+        Wait until a state stamped t_target or later came; fail when states stop coming.
+
+        ``guard(sample)``, called on the newest state ``(t, y1, y2)`` at each poll, returns None or
+        the reason to abort (:class:`_Aborted`).
+        """
         stall = self.get_parameter('autotune.stall_timeout').value
         while True:
             if self._closing:
                 raise _Closing()
+            if guard is not None:
+                with self._lock:
+                    sample = self._y_latest
+                reason = guard(sample) if sample is not None else None
+                if reason:
+                    raise _Aborted(reason)
             t, at = self._now()
             if t is not None and t >= t_target - 1e-9:
                 return t
@@ -578,10 +641,15 @@ class TunerNode(Node):
         params = [Parameter(k, value=v) for k, v in values.items()]
         timeout = self.get_parameter('service_timeout').value
         response = self._result(self._client.set_parameters_atomically(params), timeout, what)
+        self._changed_at = self._now()[0]
         if not response.result.successful:
             raise _Failed(f'{what}: {self._relay_pid} refused: {response.result.reason}')
 
     def _start_experiment(self):
+        rest = self.get_parameter('autotune.rest_time').value
+        if rest and self._changed_at is not None:
+            self._stage(f'{rest:g} s of rest after the last change (sim t = {self._changed_at:g} s)')
+            self._wait_sim(self._changed_at + rest, 'the loops to rest before the experiment')
         timeout = self.get_parameter('autotune.start_timeout').value
         end = time.monotonic() + timeout
         while True:
@@ -634,7 +702,7 @@ class TunerNode(Node):
         u_op = (self._u_command[pairing[1]], self._u_command[pairing[3]]) if self._u_command else None
         loops, amplitudes = loops_from_parameters(values, u_op)
         self._stage('designing on the new model')
-        result = tuning.design(models, loops, options)
+        result = self._run_design(models, loops, options)
         if self._closing:
             raise _Closing()
         self.get_logger().info(self._summary(result))
@@ -649,12 +717,27 @@ class TunerNode(Node):
         self._stage('verifying the old gains')
         old = self._verify(loops, steps, values)
         report['old']['measured'] = _measured(old)
+        predicted = report['old']['predicted']['iae_total']
+        report['old']['ratio'] = old.iae_total / predicted if predicted > 0 else None
+        tol = self.get_parameter('autotune.prediction_tolerance').value
+        ratio = report['old']['ratio']
+        if tol and not (ratio is not None and 1.0 / (1.0 + tol) <= ratio <= 1.0 + tol):
+            reason = (f"the model does not describe the running loops: their measured IAE {old.iae_total:.4g} is "
+                      f"{'n/a' if ratio is None else f'{ratio:.3g}'} times the predicted {predicted:.4g}, outside "
+                      f'[1/{1 + tol:g}, {1 + tol:g}] (autotune.prediction_tolerance): new gains not tried, old '
+                      'gains kept')
+            return self._autotune_done(result, report, False, False, reason, 'kept', started)
         self._stage('applying the new gains')
         self._old_pids = loops.pids
         self._set(tuning.relay_pid_parameters(result.pids), 'applying the new gains')
         self._wait_sim(self._now()[0] + settle, 'the loops to settle on the new gains')
         self._stage('verifying the new gains')
-        new = self._verify(loops, steps, values)
+        try:
+            new = self._verify(loops, steps, values, predicted=result.new.response)
+        except _Aborted as exc:
+            self._restore_old_gains()
+            reason = f'the verification of the new gains was aborted: {exc}: old gains restored'
+            return self._autotune_done(result, report, False, True, reason, 'restored', started)
         report['new']['measured'] = _measured(new)
         for key in ('old', 'new'):
             predicted = report[key]['predicted']['iae_total']
@@ -674,8 +757,14 @@ class TunerNode(Node):
                   f'{max(result.new.robustness.ms):.3f} <= {ms_max:g}: new gains kept')
         return self._autotune_done(result, report, True, False, reason, 'applied', started)
 
-    def _verify(self, loops, steps, values):
-        """Run the step sequence from the present setpoints and score it; relay_pid's setpoints go back."""
+    def _verify(self, loops, steps, values, predicted=None):
+        """
+        Run the step sequence from the present setpoints and score it; relay_pid's setpoints go back.
+
+        ``predicted`` (a :class:`tuning.ClosedLoopResponse` of the sequence, loop order, deviations)
+        arms the guard of ``autotune.abort_deviation``: the run stops as soon as an output is
+        further from its prediction than that many times its loop's step.
+        """
         h = loops.sample_time
         k1, _, n = steps.indices(h)
         t_now = self._now()[0]
@@ -694,8 +783,10 @@ class TunerNode(Node):
                     raise _Failed(f'the first step (t = {t_first:g} s) came before relay_pid took the setpoints '
                                   f'(sim t = {t_seen:g} s); raise autotune.lead')
                 t_last = t_first + (n - k1 - 1) * h
+                guard = self._deviation_guard(loops, steps, predicted, r0, t_first - k1 * h) \
+                    if predicted is not None else None
                 # two samples more: by then the command of the last one is in, as a rule
-                self._wait_sim(t_last + 2.0 * h, 'the end of the verification')
+                self._wait_sim(t_last + 2.0 * h, 'the end of the verification', guard)
                 samples = self._record(t_first - (k1 + 0.5) * h, n, h)
             finally:
                 self._set(restore, 'restoring the setpoints')
@@ -706,6 +797,29 @@ class TunerNode(Node):
         u_op = tuple(float(u[a, k1 - 1]) for _, a in loops.pairing)
         record_loops = tuning.LoopSettings(h, loops.pids, loops.pairing, loops.u_limits, loops.anti_windup, u_op)
         return tuning.performance_from_record(t, y, u, record_loops, steps, t_first)
+
+    def _deviation_guard(self, loops, steps, predicted, r0, t_zero):
+        """The guard of :meth:`_wait_sim` for a verification whose sample k is at ``t_zero + k h``."""
+        factor = self.get_parameter('autotune.abort_deviation').value
+        if not factor:
+            return None
+        h = loops.sample_time
+        y_pred = np.asarray(predicted.y)
+        outputs = [m for m, _ in loops.pairing]
+        bound = [factor * abs(a) for a in steps.amplitudes]
+
+        def guard(sample):
+            k = int(round((sample[0] - t_zero) / h))
+            if k < 0 or k >= y_pred.shape[-1]:
+                return None
+            for i, m in enumerate(outputs):
+                off = sample[1 + m] - r0[i] - y_pred[i, k]     # r0 by loop, y_pred in loop order
+                if abs(off) > bound[i]:
+                    return (f'at t = {sample[0]:g} s, y{m + 1} = {sample[1 + m]:.4g} is {off:+.3g} from its predicted '
+                            f'response (more than autotune.abort_deviation = {factor:g} times loop {i + 1}\'s step, '
+                            f'{bound[i]:.3g})')
+            return None
+        return guard
 
     def _record(self, t_start, n, h):
         """The n paired samples from t_start once all are in (a command may still be on its way)."""
@@ -760,7 +874,10 @@ class TunerNode(Node):
         line = (f'autotune {state}: IAE old {iae("old", "measured")} measured / {iae("old", "predicted")} predicted, '
                 f'new {iae("new", "measured")} / {iae("new", "predicted")}, Ms {max(report["new"]["ms"]):.3f}; '
                 f'{reason} ({report["elapsed_s"]:.1f} s)')
-        (self.get_logger().info if kept else self.get_logger().warning)(line)
+        if kept:        # one call site per severity (above)
+            self.get_logger().info(line)
+        else:
+            self.get_logger().warning(line)
 
     @staticmethod
     def _summary(result):
@@ -789,6 +906,10 @@ class TunerNode(Node):
     def destroy_node(self):
         """Destroy the node without waiting more than WORKER_JOIN_TIMEOUT for a running design."""
         self._closing = True
+        with getattr(self, '_done_lock', threading.Lock()):
+            calls = list(getattr(self, '_calls', ()))
+        for call in calls:
+            call.terminate()
         for worker in (getattr(self, '_worker', None), getattr(self, '_autotune_worker', None)):
             if worker is not None and worker.is_alive():
                 worker.join(timeout=WORKER_JOIN_TIMEOUT)
