@@ -135,6 +135,7 @@ def main(argv=None) -> int:
     parser.add_argument('--model', type=Path, default=DEFAULT_MODEL, help='model JSON of a TRMS identification')
     parser.add_argument('--ms', default='1.6,2.0,2.5,3.0', help='Ms limits to design for (the same on both loops)')
     parser.add_argument('--maxiter', type=int, default=60)
+    parser.add_argument('--setpoint-weights', action='store_true', help='design b and c too (DesignOptions)')
     parser.add_argument('--json', type=Path, default=None)
     args = parser.parse_args(argv)
     preset = get_preset('TRMS')
@@ -167,7 +168,8 @@ def main(argv=None) -> int:
               f"{r['ratio']:6.3f} {r['overshoot'][0]:6.1f}{r['overshoot'][1]:7.1f} {r.get('seconds', 0.0):8.1f}")
     show(rows[0])
     for ms_max in (float(v) for v in args.ms.split(',')):
-        options = tuning.DesignOptions(ms_max=ms_max, steps=STEPS, maxiter=args.maxiter)
+        options = tuning.DesignOptions(ms_max=ms_max, steps=STEPS, maxiter=args.maxiter,
+                                       setpoint_weights=args.setpoint_weights)
         for label, models, kwargs in (('linearised', exact, {'reference': exact_ref, 'plant': exact_plant,
                                                              'data': exact_data}),
                                       ('identified', identified, {})):

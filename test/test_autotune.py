@@ -7,8 +7,8 @@ shipped settings of ``test_graph.py``: trms_sim (G1, lockstep), relay_pid (G1, s
 the recorder (M = 512) and the identifier (structure fo1), plus the tuner.  One ``autotune``
 call, made before the loops have settled (the tuner calls ``start_experiment`` again until
 relay_pid takes it), runs the experiment, the fit, the design and the two verification runs.
-The TRMS test runs the shipped TRMS experiment (fo2, M = 4096) and calls ``autotune`` twice:
-about 5 min of wall time, the fit and the designs in child processes.
+The TRMS test runs the shipped TRMS experiment (fo2, M = 4096): about 3 min of wall time, the
+fit and the design in child processes.
 """
 
 import json
@@ -82,8 +82,12 @@ class Probe(Node):
             self.states.append((s.message, {kv.key: kv.value for kv in s.values}.get('reason', '')))
 
 
-def autotune_once(probe, pid, tuner, call, wait, trms):
-    """One autotune call to its tuning_result: relay_pid's gains and setpoints after it, the result, wall s."""
+def autotune_once(probe, pid, tuner, call, wait, trms, expect_failure=False):
+    """
+    One autotune call to its tuning_result: relay_pid's gains and setpoints after it, the result, wall s.
+
+    ``expect_failure``: the call ends ``failed`` instead, and the result is None.
+    """
     with probe.lock:
         before = (len(probe.results), len(probe.states))
     called = time.monotonic()
@@ -99,22 +103,20 @@ def autotune_once(probe, pid, tuner, call, wait, trms):
             return len(probe.results) > before[0] or any(m == 'failed' for m, _ in probe.states[before[1]:])
     assert wait(ended, RESULT_TIMEOUT * (4 if trms else 1)), f'no tuning_result; status {probe.states[-3:]}'
     wall = time.monotonic() - called
-    assert len(probe.results) > before[0], f'no tuning_result; status {probe.states[-3:]}'
+    if expect_failure:
+        assert len(probe.results) == before[0] and probe.states[-1][0] == 'failed', probe.states[-3:]
+    else:
+        assert len(probe.results) > before[0], f'no tuning_result; status {probe.states[-3:]}'
     assert wait(lambda: probe.states[-1][0] != 'autotuning', 5.0)
     gains = {loop: tuple(pid.get_parameter(f'{loop}.{k}').value for k in ('kp', 'ki', 'kd')) for loop in OLD}
     setpoints = {k: pid.get_parameter(k).value for k in SETPOINTS | TRMS_PROBES}
     assert not tuner._autotuning
-    return gains, setpoints, probe.results[-1], wall
+    return gains, setpoints, None if expect_failure else probe.results[-1], wall
 
 
-def run_autotune(ros_context, namespace, spin, wait, call, tmp_path, plant='g1', structure='fo1', again=None,
-                 **tuner_params):
-    """
-    Run the five nodes, call autotune once; return relay_pid's gains and setpoints after, result, probe, wall s.
-
-    ``again``: tuner parameters to set after the first call, then a second call; its gains,
-    setpoints, result and wall time come back too, as a second tuple.
-    """
+def run_autotune(ros_context, namespace, spin, wait, call, tmp_path, plant='g1', structure='fo1',
+                 identifier_params=None, expect_failure=False, **tuner_params):
+    """Run the five nodes, call autotune once; return relay_pid's gains and setpoints after, result, probe, wall s."""
     ros = ['--ros-args', '--params-file']
     trms = plant == 'trms'
     pid = RelayPidNode(context=ros_context, namespace=namespace,
@@ -124,7 +126,8 @@ def run_autotune(ros_context, namespace, spin, wait, call, tmp_path, plant='g1',
                                                  Parameter('pre_window', value=73.0 if trms else 300.0),
                                                  Parameter('bag_directory', value=str(tmp_path))])
     identifier = IdentifierNode(context=ros_context, namespace=namespace, cli_args=ros + [str(IDENTIFIER_CONFIG)],
-                                parameter_overrides=[Parameter('structure', value=structure)])
+                                parameter_overrides=[Parameter(k, value=v) for k, v in
+                                                     {'structure': structure, **(identifier_params or {})}.items()])
     params = {'maxiter': 15, 'auto': False, 'autotune.retry_period': 0.2, **tuner_params}
     tuner = TunerNode(context=ros_context, namespace=namespace,
                       parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
@@ -135,11 +138,8 @@ def run_autotune(ros_context, namespace, spin, wait, call, tmp_path, plant='g1',
         # the TRMS: after its probe steps (the experiment's t0 is 130 s); G1: at once
         start = 130.0 if trms else 1.0
         assert wait(lambda: sim.sim_time >= start, 30.0 + start / 2.0), f'sim at {sim.sim_time} s'
-        gains, setpoints, result, wall = autotune_once(probe, pid, tuner, call, wait, trms)
-        if again is None:
-            return gains, setpoints, result, probe, wall
-        assert tuner.set_parameters([Parameter(k, value=v) for k, v in again.items()])[0].successful
-        return (gains, setpoints, result, probe, wall), autotune_once(probe, pid, tuner, call, wait, trms)
+        gains, setpoints, result, wall = autotune_once(probe, pid, tuner, call, wait, trms, expect_failure)
+    return gains, setpoints, result, probe, wall
 
 
 def test_autotune_on_g1_keeps_better_gains_measured_as_predicted(ros_context, namespace, spin, wait, call,
@@ -222,51 +222,44 @@ def test_autotune_keeps_the_old_gains_when_the_design_misses_the_ms_limit(
     assert gains == OLD
 
 
-def test_autotune_on_the_trms_keeps_gains_measured_better_then_restores_them_when_forced_to_fail(
-        ros_context, namespace, spin, wait, call, tmp_path):
+def test_autotune_on_the_trms_keeps_gains_measured_better(ros_context, namespace, spin, wait, call, tmp_path):
     # The nonlinear TRMS, the shipped experiment (probe steps at 60 s and 95 s, t0 = 130 s), the
     # identifier's fo2 structure, verification steps of 0.05 rad (pitch) and 0.1 rad (yaw), and
-    # ms_max 2.5: at 1.6 no decentralised PID beats the shipped gains' IAE on this plant
+    # ms_max 2.5: at 1.6 no PID of relay_pid's law beats the shipped gains' IAE on this plant
     # (BENCHMARKS.md, section 7; the shipped loops have Ms 3.74 / 2.80 on its exact linearisation).
-    # The second call, with an improvement of 100 % required, starts from the first one's gains
-    # and must put them back; it waits 75 s of rest first, so that its record (73 s before its
-    # t0) starts at rest, not in the first call's last setpoint change.  Its record has no probe
-    # steps, so its model is poor (it predicts the running loops' IAE at 11 times the measured):
-    # the prediction check is off, or it would not try the new gains at all.  They go back by the
-    # abort guard as a rule (measured: the pitch 0.12 rad off its prediction), else by the bound.
+    # The restore paths (forced failure, aborted verification, mispredicted loops) are G1's tests.
     shipped = flat_parameters(TRMS_PID_CONFIG)
-    first, second = run_autotune(ros_context, namespace, spin, wait, call, tmp_path, plant='trms', structure='fo2',
-                                 steps=[0.05, 0.1], ms_max=2.5,
-                                 again={'autotune.improvement_min': 1.0, 'autotune.rest_time': 75.0,
-                                        'autotune.prediction_tolerance': 0.0})
-    gains, setpoints, result, probe, wall = first
+    gains, setpoints, result, probe, wall = run_autotune(ros_context, namespace, spin, wait, call, tmp_path,
+                                                         plant='trms', structure='fo2', steps=[0.05, 0.1], ms_max=2.5)
     report = result['autotune']
     assert report['kept'] and not report['restored'], report['reason']
+    assert probe.states[-1][0] == 'applied'
     old, new = report['old'], report['new']
     assert [[p[k] for k in ('kp', 'ki', 'kd')] for p in old['pids']] == \
         [[shipped[f'{loop}.{k}'] for k in ('kp', 'ki', 'kd')] for loop in OLD]
-    assert new['measured']['iae_total'] < 0.9 * old['measured']['iae_total']       # measured: -18 %
+    assert new['measured']['iae_total'] < 0.9 * old['measured']['iae_total']       # measured: -17 to -19 %
     for key in ('old', 'new'):
         assert report[key]['measured']['finite']
         assert report[key]['ratio'] == pytest.approx(1.0, abs=0.15), (key, report[key])
     assert max(new['ms']) <= 2.5 and max(new['measured']['overshoot']) <= 20.0
     assert new['measured']['saturation_run'] == [0.0, 0.0]          # never at a limit
-    kept = {loop: tuple(new['pids'][i][k] for k in ('kp', 'ki', 'kd')) for i, loop in enumerate(OLD)}
-    assert [v for loop in OLD for v in gains[loop]] == pytest.approx([v for loop in OLD for v in kept[loop]])
-    assert setpoints == {k: shipped[k] for k in setpoints}
-
-    gains, setpoints, result, wall_again = second
-    report = result['autotune']
-    assert not report['kept'] and report['restored'] and 'old gains restored' in report['reason'], report['reason']
-    assert probe.states[-1][0] == 'restored'
-    assert [p[k] for p in report['old']['pids'] for k in ('kp', 'ki', 'kd')] == \
-        pytest.approx([v for loop in OLD for v in kept[loop]])
-    assert [v for loop in OLD for v in gains[loop]] == pytest.approx([v for loop in OLD for v in kept[loop]])
+    kept = [new['pids'][i][k] for i in range(2) for k in ('kp', 'ki', 'kd')]
+    assert [v for loop in OLD for v in gains[loop]] == pytest.approx(kept)
     assert setpoints == {k: shipped[k] for k in setpoints}
     print(f"\nTRMS autotune: measured IAE shipped {old['measured']['iae_total']:.4f}, new "
           f"{new['measured']['iae_total']:.4f} (kept); measured/predicted {old['ratio']:.3f} / {new['ratio']:.3f}; "
-          f"Ms {new['ms'][0]:.3f} / {new['ms'][1]:.3f}; wall {wall:.1f} s. Forced to fail: "
-          f"{report['reason']}; wall {wall_again:.1f} s")
+          f"Ms {new['ms'][0]:.3f} / {new['ms'][1]:.3f}; wall {wall:.1f} s")
+
+
+def test_autotune_fails_at_once_with_the_reason_when_the_identification_fails(
+        ros_context, namespace, spin, wait, call, tmp_path):
+    # A window of 0.5 s after t0 holds no relay period: the identifier refuses the dataset.
+    gains, setpoints, result, probe, wall = run_autotune(ros_context, namespace, spin, wait, call, tmp_path,
+                                                         identifier_params={'window': 0.5}, expect_failure=True)
+    state, reason = probe.states[-1]
+    assert state == 'failed' and 'the identification of the experiment failed' in reason, probe.states[-1]
+    assert wall < RESULT_TIMEOUT and gains == OLD
+    assert setpoints == {**SETPOINTS, **TRMS_PROBES}
 
 
 def test_verification_parameters_step_from_the_present_setpoints():

@@ -67,6 +67,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument('--saturation-max', type=float, metavar='S',
                         help='longest time an input may sit at its limit (default 5 %% of a step segment)')
     parser.add_argument('--structure', choices=('pid', 'pi'), default='pid', help='controllers to design')
+    parser.add_argument('--setpoint-weights', action='store_true',
+                        help='design the setpoint weights b and c too, in [0, 1] (default: keep the running ones)')
     parser.add_argument('--steps', type=_pair, metavar='A1,A2',
                         help='setpoint steps of loop 1 and loop 2 (default: the preset\'s setpoint steps)')
     parser.add_argument('--segment', type=float, metavar='S',
@@ -263,6 +265,7 @@ def tune(args) -> int:
     amplitudes = args.steps or tuple(a if a else 1.0 for a in preset.get('loop_steps', (1.0, 1.0)))
     steps = tuning.StepSequence(amplitudes, args.segment) if args.segment else None
     options = tuning.DesignOptions(ms_max=args.ms_max, overshoot_max=args.overshoot_max,
+                                   setpoint_weights=args.setpoint_weights,
                                    saturation_max=args.saturation_max, structure=args.structure, steps=steps,
                                    amplitudes=amplitudes, seed=args.seed, maxiter=args.maxiter)
     result = tuning.design(models, loops, options)

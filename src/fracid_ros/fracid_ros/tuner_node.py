@@ -22,6 +22,8 @@ Interface (all names relative):
   JSON (:meth:`TuningResult.to_dict`: old, BLT reference and new gains with their predicted
   Ms, IAE, overshoot; ``ok``, ``reasons``, ``notes``) plus ``applied`` (true/false) and
   ``applied_reason``.
+* subscribes ``identification_status`` (the identifier's): an autotune whose fit failed ends
+  there, with the identifier's reason.
 * publishes ``tuning_status`` (diagnostic_msgs/DiagnosticArray, reliable, transient local,
   depth 1) on every change: ``status[0].name`` = ``tuning``, ``message`` one of ``idle``,
   ``designing``, ``autotuning``, ``applied``, ``kept`` (a design that does not meet a
@@ -29,7 +31,8 @@ Interface (all names relative):
   ``reason``.
 * services ``tune`` (std_srvs/Trigger): design again on the last model; ``autotune``: below.
 * parameters: ``relay_pid``, ``auto`` (design on each new model), ``apply``, ``ms_max``,
-  ``overshoot_max``, ``saturation_max`` (0: 5 % of a step segment), ``structure``, ``steps``
+  ``overshoot_max``, ``saturation_max`` (0: 5 % of a step segment), ``structure``,
+  ``setpoint_weights`` (design b and c too), ``steps``
   (the step sizes by loop; empty: relay_pid's setpoint steps), ``segment`` (0: from the model),
   ``maxiter``, ``seed``, ``service_timeout``, ``design_process`` (each design in a child
   process: :mod:`fracid_ros.worker_process`); ``autotune.settle_time``, ``lead``,
@@ -230,6 +233,8 @@ class TunerNode(Node):
         self.declare_parameter('overshoot_max', 20.0, _range(0.0, 1000.0))
         self.declare_parameter('saturation_max', 0.0, _range(0.0, 1e6))
         self.declare_parameter('structure', 'pid', ParameterDescriptor(additional_constraints='pid or pi'))
+        self.declare_parameter('setpoint_weights', False, ParameterDescriptor(
+            description='design the setpoint weights b and c too (in [0, 1]); false: keep the running ones'))
         # statically typed (an empty list has no type of its own), [] when no override gave a value
         if self.declare_parameter('steps', Parameter.Type.DOUBLE_ARRAY).value is None:
             self.set_parameters([Parameter('steps', Parameter.Type.DOUBLE_ARRAY, [])])
@@ -292,6 +297,7 @@ class TunerNode(Node):
         self._y_latest = None           # the last state (t, y1, y2)
         self._changed_at = None         # sim time of this node's last change to relay_pid
         self._experiment = ('', {}, 0)  # relay_pid's experiment_status: message, values, count
+        self._fit_failures = (0, '')    # the identifier's failed fits: count, the last reason
         self._recording = None          # list of (publish_ns, receive_ns, topic, value) while verifying
 
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -304,6 +310,8 @@ class TunerNode(Node):
         self._state_sub = self.create_subscription(JointState, 'state', self._on_state, samples)
         self._experiment_sub = self.create_subscription(DiagnosticArray, 'experiment_status',
                                                         self._on_experiment, latched)
+        self._identification_sub = self.create_subscription(DiagnosticArray, 'identification_status',
+                                                            self._on_identification, latched)
         self._tune_srv = self.create_service(Trigger, 'tune', self._on_tune)
         self._autotune_srv = self.create_service(Trigger, 'autotune', self._on_autotune)
         self._start_client = self.create_client(Trigger, 'start_experiment')
@@ -360,6 +368,13 @@ class TunerNode(Node):
         if status is not None:
             with self._lock:
                 self._experiment = (*status, self._experiment[2] + 1)
+
+    def _on_identification(self, msg):
+        for status in msg.status:
+            if status.name == 'identification' and status.message == 'failed':
+                reason = {kv.key: kv.value for kv in status.values}.get('reason', '')
+                with self._lock:
+                    self._fit_failures = (self._fit_failures[0] + 1, reason)
 
     def _on_tune(self, request, response):
         response.success = False
@@ -430,6 +445,7 @@ class TunerNode(Node):
         return tuning.DesignOptions(
             ms_max=self.get_parameter('ms_max').value, overshoot_max=self.get_parameter('overshoot_max').value,
             saturation_max=saturation or None, structure=self.get_parameter('structure').value,
+            setpoint_weights=self.get_parameter('setpoint_weights').value,
             steps=tuning.StepSequence(amplitudes, segment) if segment else None, amplitudes=amplitudes,
             maxiter=self.get_parameter('maxiter').value, seed=self.get_parameter('seed').value)
 
@@ -654,7 +670,7 @@ class TunerNode(Node):
         end = time.monotonic() + timeout
         while True:
             with self._lock:
-                counts = (self._model_count, self._experiment[2])
+                counts = (self._model_count, self._experiment[2], self._fit_failures[0])
             answer = self._trigger(self._start_client, 'start_experiment')
             if answer.success:
                 return counts
@@ -675,8 +691,11 @@ class TunerNode(Node):
             if self._model_count > counts[0]:
                 return self._models
             message, values, count = self._experiment
+            failures, reason = self._fit_failures
         if message == 'aborted' and count > counts[1]:       # not an abort from before the call
             raise _Failed(f"the experiment was aborted: {values.get('reason', '')}")
+        if failures > counts[2]:
+            raise _Failed(f'the identification of the experiment failed: {reason}')
         return None
 
     def _autotune_sequence(self, started):

@@ -1,5 +1,6 @@
 """PID tuning on the fractional models: the control law, Ms, the closed-loop simulation, BLT, the design."""
 
+import dataclasses
 import json
 import math
 
@@ -293,6 +294,26 @@ def test_a_design_on_a_plant_given_by_its_exact_pulses_and_frequency_response_is
     assert ours.new.robustness.ms == pytest.approx(theirs.new.robustness.ms, rel=5e-3)
     assert ours.new.performance.iae == pytest.approx(theirs.new.performance.iae, rel=2e-2)
     assert ours.old.performance.iae == pytest.approx(theirs.old.performance.iae, rel=1e-4)
+
+
+def test_setpoint_weights_change_the_setpoint_response_and_leave_ms_as_it_is(g1_reference):
+    models, loops, _ = g1_reference
+    one = (tuning.PidSettings(0.5, 0.06, 0.25, n=10.0), tuning.PidSettings(-0.09, -0.017, -0.15, n=10.0))
+    other = tuple(dataclasses.replace(p, b=0.3, c=0.7) for p in one)
+    a, b = (tuning.evaluate(models, loops, pids) for pids in (one, other))
+    assert a.robustness.ms == b.robustness.ms and a.robustness.stable and b.robustness.stable
+    assert a.performance.iae != pytest.approx(b.performance.iae, rel=1e-3)
+
+
+def test_designing_the_setpoint_weights_too_is_no_worse_and_stays_in_relay_pids_ranges(g1_reference):
+    models, loops, ref = g1_reference
+    fixed, free = (tuning.design(models, loops, tuning.DesignOptions(maxiter=15, setpoint_weights=w), reference=ref)
+                   for w in (False, True))
+    assert fixed.ok and free.ok, (fixed.reasons, free.reasons)
+    assert all((p.b, p.c) == (q.b, q.c) for p, q in zip(fixed.pids, loops.pids))
+    assert all(0.0 <= p.b <= 1.0 and 0.0 <= p.c <= 1.0 for p in free.pids)
+    assert free.new.performance.iae_total <= 1.01 * fixed.new.performance.iae_total
+    assert max(free.new.robustness.ms) <= 1.6
 
 
 @pytest.mark.parametrize('kwargs, match', [

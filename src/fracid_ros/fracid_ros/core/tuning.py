@@ -82,9 +82,12 @@ the peak interaction, the control effort and the time at an input limit.
 
 The design (:func:`design`)
 ---------------------------
-Both loops' :math:`(k_p, k_i, k_d)` (the derivative filter ratio :math:`N` and the setpoint
-weights fixed) minimise :math:`\sum_i \mathrm{IAE}_i / |A_i|` (:math:`A_i` the step sizes) subject
-to :math:`M_{s,i} \le M_{s,\max}`, overshoot and saturation limits, closed-loop stability; seeded
+Both loops' :math:`(k_p, k_i, k_d)` and setpoint weights :math:`(b, c) \in [0, 1]^2` (the
+derivative filter ratio :math:`N` fixed; b and c only with ``setpoint_weights``) minimise
+:math:`\sum_i \mathrm{IAE}_i / |A_i|` (:math:`A_i` the step sizes) subject to
+:math:`M_{s,i} \le M_{s,\max}`, overshoot and saturation limits, closed-loop stability.  The
+weights enter only the setpoint path :math:`C_r = k_p b + k_i h/(1 - q) + c\,D(q)` of
+:math:`u = C_r r - C_y y`, so Ms (of :math:`C_y`) does not depend on them; seeded
 by the BLT settings of the model (:func:`blt`), searched by a seeded differential evolution in a
 box around the seed (a penalty for violated constraints), polished by a compass search.
 
@@ -1351,6 +1354,13 @@ class DesignOptions:
         Longest stretch an input may sit at a limit (s); None: 5 % of a step segment.
     structure : {'pid', 'pi'}
         Controllers designed (the derivative filter ratio N of the current PIDs is kept).
+    setpoint_weights : bool
+        Design the setpoint weights too: :math:`b \\in [0, 1]` of the proportional term and, for
+        PIDs, :math:`c \\in [0, 1]` of the derivative term (relay_pid's ranges).  They shape the
+        response to setpoints only: Ms and the response to disturbances do not depend on them, so
+        the feedback gains can go as far as Ms allows while b and c keep the overshoot down (a
+        two-degree-of-freedom PID, Åström and Hägglund 2006, ch. 3).  False (default): the running
+        b and c.
     steps : StepSequence or None
         The step sequence of the criterion; None: ``amplitudes`` and a segment of eight times the
         slower paired element's characteristic time (delay + 63 % rise time).
@@ -1374,6 +1384,7 @@ class DesignOptions:
     overshoot_max: float = 20.0
     saturation_max: float | None = None
     structure: str = 'pid'
+    setpoint_weights: bool = False
     steps: StepSequence | None = None
     amplitudes: tuple = (1.0, 1.0)
     search_range: float = 20.0
@@ -1547,6 +1558,7 @@ class _Problem:
         ti = kp / ki
         span = math.log10(options.search_range)
         self.with_d = options.structure == 'pid'
+        self.with_weights = bool(options.setpoint_weights)
         # The box spans the seed and, when its signs agree, the running gains, each widened by
         # search_range: a reference that the model makes very slow (the TRMS yaw: BLT's ki is
         # 1/1500 of the running one) must not shut the search out of the gains that work.
@@ -1565,6 +1577,8 @@ class _Problem:
                        (math.log10(min(kis)) - span, math.log10(max(kis)) + span)]
             if self.with_d:
                 bounds.append((0.0, max(tds)))
+            if self.with_weights:
+                bounds += [(0.0, 1.0)] * (2 if self.with_d else 1)
         self.bounds = bounds
         self.law = loops.pids
         self.ms_limit = np.array(options.ms_limits) * (1.0 - options.margin)
@@ -1577,18 +1591,40 @@ class _Problem:
     def dim(self) -> int:
         return len(self.bounds)
 
+    @property
+    def per_loop(self) -> int:
+        """Search coordinates per loop: log kp, log ki[, Td][, b[, c]]."""
+        gains = 3 if self.with_d else 2
+        return gains + ((2 if self.with_d else 1) if self.with_weights else 0)
+
     def gains(self, x: np.ndarray):
         """(kp, ki, kd) arrays (2, B) from x (d, B)."""
         x = np.atleast_2d(np.asarray(x, dtype=float).T).T if np.ndim(x) == 1 else np.asarray(x, dtype=float)
-        per = 3 if self.with_d else 2
+        per = self.per_loop
         kp = np.stack([self.sign[i] * 10.0 ** x[per * i] for i in range(2)])
         ki = np.stack([self.sign[i] * 10.0 ** x[per * i + 1] for i in range(2)])
         kd = np.stack([kp[i] * x[per * i + 2] for i in range(2)]) if self.with_d else np.zeros_like(kp)
         return kp, ki, kd
 
+    def weights(self, x: np.ndarray):
+        """(b, c) arrays (2, B) from x (d, B): the searched weights, or the running ones."""
+        x = np.asarray(x, dtype=float)
+        shape = (2, x.shape[1])
+        if not self.with_weights:
+            return (np.array([[p.b] for p in self.law]) * np.ones(shape),
+                    np.array([[p.c] for p in self.law]) * np.ones(shape))
+        per, first = self.per_loop, 3 if self.with_d else 2
+        b = np.stack([x[per * i + first] for i in range(2)])
+        c = np.stack([x[per * i + first + 1] for i in range(2)]) if self.with_d else \
+            np.array([[p.c] for p in self.law]) * np.ones(shape)
+        return b, c
+
     def pids(self, x) -> tuple:
-        kp, ki, kd = self.gains(np.asarray(x, dtype=float)[:, None])
-        return tuple(self.law[i].with_gains(kp[i, 0], ki[i, 0], kd[i, 0]) for i in range(2))
+        x = np.asarray(x, dtype=float)[:, None]
+        kp, ki, kd = self.gains(x)
+        b, c = self.weights(x)
+        return tuple(replace(self.law[i].with_gains(kp[i, 0], ki[i, 0], kd[i, 0]), b=float(b[i, 0]),
+                             c=float(c[i, 0])) for i in range(2))
 
     def x_of(self, pids) -> np.ndarray | None:
         """The search point of ``pids`` (None when the signs differ or a gain is zero)."""
@@ -1599,13 +1635,15 @@ class _Problem:
             x += [math.log10(abs(p.kp)), math.log10(abs(p.ki))]
             if self.with_d:
                 x.append(p.kd / p.kp)
+            if self.with_weights:
+                x += [p.b, p.c] if self.with_d else [p.b]
         lo = np.array([b[0] for b in self.bounds])
         hi = np.array([b[1] for b in self.bounds])
         return np.clip(np.array(x), lo, hi)
 
-    def arrays(self, kp, ki, kd) -> dict:
-        b = np.array([[p.b] for p in self.law]) * np.ones_like(kp)
-        c = np.array([[p.c] for p in self.law]) * np.ones_like(kp)
+    def arrays(self, kp, ki, kd, b=None, c=None) -> dict:
+        b = np.array([[p.b] for p in self.law]) * np.ones_like(kp) if b is None else b
+        c = np.array([[p.c] for p in self.law]) * np.ones_like(kp) if c is None else c
         n = np.array([[p.n] for p in self.law])
         tf = np.where(kd != 0, np.abs(kd / (kp * n)), 0.0)
         tt_fixed = np.array([[np.nan if p.tt is None else p.tt] for p in self.law]) * np.ones_like(kp)
@@ -1622,7 +1660,7 @@ class _Problem:
         kp, ki, kd = self.gains(x)
         batch = x.shape[1]
         self.evaluations += batch
-        g = self.arrays(kp, ki, kd)
+        g = self.arrays(kp, ki, kd, *self.weights(x))
         c1 = _pid_batch_response(kp[0], ki[0], kd[0], g['tf'][0], self.data.w, self.h)
         c2 = _pid_batch_response(kp[1], ki[1], kd[1], g['tf'][1], self.data.w, self.h)
         s1, s2, det = _sensitivities(self.data.g, c1, c2)
