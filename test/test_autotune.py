@@ -237,7 +237,7 @@ def test_autotune_on_the_trms_keeps_gains_measured_better(ros_context, namespace
     old, new = report['old'], report['new']
     assert [[p[k] for k in ('kp', 'ki', 'kd')] for p in old['pids']] == \
         [[shipped[f'{loop}.{k}'] for k in ('kp', 'ki', 'kd')] for loop in OLD]
-    assert new['measured']['iae_total'] < 0.9 * old['measured']['iae_total']       # measured: -17 to -19 %
+    assert new['measured']['iae_total'] < 0.9 * old['measured']['iae_total']       # measured: -17 to -20 %
     for key in ('old', 'new'):
         assert report[key]['measured']['finite']
         assert report[key]['ratio'] == pytest.approx(1.0, abs=0.15), (key, report[key])
