@@ -758,9 +758,8 @@ class TunerNode(Node):
             reason = f'the verification of the new gains was aborted: {exc}: old gains restored'
             return self._autotune_done(result, report, False, True, reason, 'restored', started)
         report['new']['measured'] = _measured(new)
-        for key in ('old', 'new'):
-            predicted = report[key]['predicted']['iae_total']
-            report[key]['ratio'] = report[key]['measured']['iae_total'] / predicted if predicted > 0 else None
+        predicted = report['new']['predicted']['iae_total']
+        report['new']['ratio'] = new.iae_total / predicted if predicted > 0 else None
         ms_max = self.get_parameter('ms_max').value
         bound = (1.0 - self.get_parameter('autotune.improvement_min').value) * old.iae_total
         why = []

@@ -294,6 +294,9 @@ def test_a_design_on_a_plant_given_by_its_exact_pulses_and_frequency_response_is
     assert ours.new.robustness.ms == pytest.approx(theirs.new.robustness.ms, rel=5e-3)
     assert ours.new.performance.iae == pytest.approx(theirs.new.performance.iae, rel=2e-2)
     assert ours.old.performance.iae == pytest.approx(theirs.old.performance.iae, rel=1e-4)
+    with pytest.raises(ValueError, match=f'holds {n - 1} pulse samples at h = 0.25 s; the step sequence needs {n}'):
+        tuning.design(duck, loops, options, reference, tuning.SampledPlant(pulses[:, :, :-1], h),
+                      tuning.FrequencyData(w, g, h))
 
 
 def test_setpoint_weights_change_the_setpoint_response_and_leave_ms_as_it_is(g1_reference):

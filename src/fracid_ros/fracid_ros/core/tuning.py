@@ -1719,8 +1719,11 @@ def design(models, loops: LoopSettings, options: DesignOptions | None = None,
     steps = options.step_sequence(models, loops.pairing)
     h = loops.sample_time
     n = steps.indices(h)[2]
-    if plant is None or plant.samples < n:
+    if plant is None:
         plant = SampledPlant.from_models(models, h, n)
+    elif plant.samples < n or plant.h != h:
+        raise ValueError(f'the given plant holds {plant.samples} pulse samples at h = {plant.h:g} s; the step '
+                         f'sequence needs {n} at the loops\' h = {h:g} s')
     if data is None:
         data = FrequencyData.build(models, loops.pairing, h)
     notes = []
