@@ -4,7 +4,7 @@ Run one long numerical call (a fit, a design) in a separate Python process.
 The nodes run the core in a worker thread so that their executor stays responsive. In one
 process, though, such a thread shares the interpreter lock with every callback of every node in
 that process: measured with the five nodes of the autotune test in one process, the TRMS fit
-took 144 s against 22 s on its own, while the lockstep simulator ran 600 s of sim time. A child
+took 144 s in a thread against 26 s in its own process, the lockstep simulator running on. A child
 process has an interpreter of its own, so the fit runs on another core at its own speed.
 
 The child is a fresh interpreter (``python -m fracid_ros.worker_process``, never a fork: the
