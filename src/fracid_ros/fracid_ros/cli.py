@@ -103,15 +103,21 @@ def _identification_arguments(p: argparse.ArgumentParser) -> None:
                    help='fo1: single fractional pole (eq. 25); fo2: double (eq. 27); auto: the better '
                         'by BIC; foptd: integer first order plus delay (default: auto)')
     g.add_argument('--samples', '-M', type=int, metavar='M',
-                   help='blocks of the criterion, a power of two (default: one block per sample)')
+                   help='blocks M of the operational matrices over the window, any integer >= 16 '
+                        '(default: one block per sample)')
     g.add_argument('--window', type=float, metavar='S', help='length of the fitted span in s (default: to the end)')
     g.add_argument('--start', type=float, metavar='S',
                    help='start of the relay window in s relative to t0 (default: 0)')
     g.add_argument('--transient', choices=TRANSIENTS,
-                   help='also fit the setpoint transient at the start of the record, when it starts at '
-                        'rest (default: auto)')
-    g.add_argument('--steady-window', type=float, metavar='S',
-                   help='span before the window averaged for the steady state (default: the window length)')
+                   help='auto: also fit the record from its rest (when it starts at rest) and compare with '
+                        'the relay window\'s own fit; on: only that; off: the relay window only '
+                        '(default: auto)')
+    g.add_argument('--rest-before', type=_rest, metavar='U1,U2,Y1,Y2',
+                   help='the process rested at these inputs and outputs before the record (a record that '
+                        'starts at the setpoint step): fit the record from its first sample')
+    g.add_argument('--steady-window', type=_positive, metavar='S',
+                   help='settled span before the window that the window fit starts from, s '
+                        '(default: half the window, or what has settled)')
     g.add_argument('--criterion', choices=CRITERIA,
                    help='residual weights: ise (1), iste (k, the paper\'s eq. 34) or itse (sqrt k) '
                         '(default: ise, the maximum-likelihood choice for white measurement noise)')
@@ -150,7 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description='Identify the four fractional transfer functions from one relay record.')
     p.add_argument('data', type=Path,
                    help='rosbag2 directory, .mcap file, or CSV with the header t,u1,u2,y1,y2[,relay]')
-    p.add_argument('--json', type=Path, metavar='OUT', help='write the model JSON here')
+    p.add_argument('--json', type=Path, metavar='OUT', help='write the model JSON here (only when ok, see --force)')
+    p.add_argument('--force', action='store_true',
+                   help='write the model JSON even when the verdict is not ok (diagnostics.ok is then false)')
     p.add_argument('--report', type=Path, metavar='DIR',
                    help='write record.png, outputs.png, nyquist.png and report.md into DIR')
     _truth_arguments(p, required=False)
@@ -208,6 +216,26 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # ------------------------------------------------------------------------------ helpers
+def _rest(text: str) -> tuple:
+    try:
+        values = tuple(float(v) for v in text.split(','))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected U1,U2,Y1,Y2 (four numbers); got {text!r}') from None
+    if len(values) != 4 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f'expected four finite numbers U1,U2,Y1,Y2; got {text!r}')
+    return values
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a positive number of seconds; got {text!r}') from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f'expected a positive number of seconds; got {text!r}')
+    return value
+
+
 def options_from_args(args: argparse.Namespace, **overrides) -> IdentificationOptions:
     """The identification options the command line sets; the core's defaults for the rest."""
     bounds = {}
@@ -218,7 +246,7 @@ def options_from_args(args: argparse.Namespace, **overrides) -> IdentificationOp
     if args.tau_bounds:
         bounds['tau'] = args.tau_bounds
     given = {name: getattr(args, name) for name in (
-        'structure', 'samples', 'window', 'start', 'criterion', 'transient', 'steady_window',
+        'structure', 'samples', 'window', 'start', 'criterion', 'transient', 'rest_before', 'steady_window',
         'candidates', 'local_starts', 'seed') if getattr(args, name, None) is not None}
     given.update(overrides)
     return IdentificationOptions(bounds=Bounds(**bounds), fixed_delays=dict(args.fixed_delay), **given)
@@ -319,7 +347,12 @@ def _identify(args: argparse.Namespace, argv) -> int:
                                      label=f'identified ({result.structure})')
         print(f'# report: {path}')
     if not result.ok:
-        print('fracid: the fit did not converge; no model written', file=sys.stderr)
+        written = args.json is not None and args.force
+        if written:
+            args.json.write_text(json.dumps(result.to_json(), indent=2) + '\n')
+        print('fracid: not ok, the model must not be used: ' + '; '.join(result.reasons)
+              + ('; written anyway (--force), diagnostics.ok is false' if written else '; no model written'),
+              file=sys.stderr)
         return 1
     if args.json:
         args.json.write_text(json.dumps(result.to_json(), indent=2) + '\n')
@@ -378,11 +411,11 @@ def _compare(args: argparse.Namespace, argv) -> int:
         result = _identify_with_progress(data.record, options_from_args(args), progress)
         candidates[OURS] = result.models
         labels[OURS] = f'fracid ({result.structure})'
-        converged[OURS] = result.ok
+        converged[OURS] = result.converged
     baseline = _identify_with_progress(data.record, options_from_args(args, structure='foptd'), progress)
     candidates[BASELINE] = baseline.models
     labels[BASELINE] = 'foptd baseline (same record)'
-    converged[BASELINE] = baseline.ok
+    converged[BASELINE] = baseline.converged
     paper_plant = args.paper or args.plant
     for row in paper.printed_results(paper_plant) if paper_plant in ('G1', 'G2') else []:
         name = f'paper.{row.method}'

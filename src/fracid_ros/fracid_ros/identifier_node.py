@@ -19,7 +19,11 @@ Interface (all names relative, so the node runs under a namespace; see ``interfa
   (DOUBLE_ARRAY, highest order first) and ``g.delay`` (DOUBLE) for g in g11, g12, g21, g22;
   ``y1.cost``, ``y2.cost``, ``y1.e_t``, ``y2.e_t`` (DOUBLE), ``samples`` (INTEGER),
   ``sample_time`` (DOUBLE, the block width), ``structure`` (STRING) and ``warnings``
-  (STRING_ARRAY).  A failed fit never publishes a model.
+  (STRING_ARRAY); additions to ``interfaces.md``: ``ok`` (BOOL, the verdict), ``reasons``
+  (STRING_ARRAY, why not ok), ``g.band_frequencies`` and ``g.band_radius`` (DOUBLE_ARRAY, the
+  95 % radius of the element's frequency response there).  A fit that did not converge never
+  publishes a model; one that converged but is not ok does, with ``ok`` false, so that a tuner
+  that verifies on the plant (the autotune) can still use it and any other reader can refuse it.
 * publishes ``model_summary`` (std_msgs/String, reliable, transient local, depth 1): the four
   models in plain text (:meth:`IdentificationResult.summary`), or
   ``identification failed: <reason>``.
@@ -29,7 +33,8 @@ Interface (all names relative, so the node runs under a namespace; see ``interfa
   hold ``reason`` (empty unless failed), ``trigger`` (dataset or service), ``dataset_samples``,
   ``queued`` (true/false; ``queued_samples`` when true: ``running`` is published again when a
   dataset is queued) and, once a fit ended, ``elapsed`` (s); ``done`` adds ``structure``,
-  ``samples`` and ``warnings`` (their count; level WARN when there are any).
+  ``samples``, ``warnings`` (their count; level WARN when there are any) and ``ok`` (true or
+  false; when false, ``reason`` says why the model must not be used).
 * service ``identify`` (std_srvs/Trigger): fit again on the last valid dataset with the current
   parameters; refused with a reason when there is none or a fit is running.  The answer comes at
   once; the result follows on the topics above.
@@ -205,6 +210,16 @@ def model_parameters(result):
     params.append(Parameter('structure', Parameter.Type.STRING, str(result.structure)))
     params.append(Parameter('warnings', Parameter.Type.STRING_ARRAY,
                             [str(w) for w in result.warnings]))
+    # Additions to the interface: the verdict and each element's 95 % frequency-response band.
+    params.append(Parameter('ok', Parameter.Type.BOOL, bool(result.ok)))
+    params.append(Parameter('reasons', Parameter.Type.STRING_ARRAY, [str(r) for r in result.reasons]))
+    for g in ELEMENTS:
+        band = result.uncertainty.get(g)
+        if band:
+            params.append(Parameter(f'{g}.band_frequencies', Parameter.Type.DOUBLE_ARRAY,
+                                    [float(w) for w in band['frequencies']]))
+            params.append(Parameter(f'{g}.band_radius', Parameter.Type.DOUBLE_ARRAY,
+                                    [float(r) if np.isfinite(r) else 1e300 for r in band['radius']]))
     return params
 
 
@@ -397,7 +412,7 @@ class IdentifierNode(Node):
             self._worker = None
             if job.error is not None:
                 self._fail(job, job.error)
-            elif not job.result.ok:
+            elif not job.result.converged:
                 reasons = [f'{k}: {f.message}' for k, f in job.result.fits.items()
                            if not f.converged]
                 self._fail(job, 'the fit did not converge (' + '; '.join(reasons) + ')')
@@ -470,7 +485,10 @@ class IdentifierNode(Node):
                     level = DiagnosticStatus.WARN
                 values += [KeyValue(key='structure', value=result.structure),
                            KeyValue(key='samples', value=str(result.samples)),
-                           KeyValue(key='warnings', value=str(len(result.warnings)))]
+                           KeyValue(key='warnings', value=str(len(result.warnings))),
+                           KeyValue(key='ok', value=str(bool(result.ok)).lower())]
+                if not result.ok:
+                    values[0] = KeyValue(key='reason', value='not ok: ' + '; '.join(result.reasons))
         stamp = self.get_clock().now().to_msg()
         status = DiagnosticStatus(level=level, name=STATUS_NAME, message=state,
                                   hardware_id=self.get_fully_qualified_name(), values=values)

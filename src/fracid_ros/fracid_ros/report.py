@@ -31,7 +31,8 @@ MODEL = '#d62728'
 TRUTH = '#1f77b4'
 OTHERS = ('#2ca02c', '#9467bd', '#ff7f0e', '#8c564b', '#e377c2')
 #: The identification's segments, as the report names them.
-SEGMENTS = {'relay': 'relay window', 'record': 'from rest through the window', 'transient': 'setpoint transient'}
+SEGMENTS = {'window': 'relay window from the steady span before it', 'relay': 'relay window',
+            'record': 'from rest through the window', 'transient': 'setpoint transient'}
 
 
 def _pyplot():
@@ -97,16 +98,12 @@ def plot_outputs(result, t, y, path, *, title: str = 'Measured and model outputs
     """
     Measured and model outputs y1, y2 over the identification window, e_t (eq. 35) in the legend.
 
-    ``t``, ``y`` are the record's instants and measured outputs: the fit works on deviations
-    (from the steady state before the window, or from the rest at the record's start when the
-    transient is fitted with it), and the level they are taken from is recovered from the record.
+    ``t``, ``y`` are the record's instants and measured outputs (kept for the callers; the
+    result holds the relay window's samples as deviations from the steady state before it).
     """
-    from fracid_ros.core.record import linear_block_averages
     plt = _pyplot()
     mask = np.asarray(result.block_mask, bool)
-    absolute = linear_block_averages(np.asarray(t, float), np.asarray(y, float), result.window_start,
-                                     result.block_width, len(result.block_time))
-    level = np.mean(absolute[mask] - result.block_outputs[mask], axis=0)
+    level = np.asarray(result.steady_state['y'], dtype=float)
     tb = result.block_time[mask]
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for i, ax in enumerate(axes):
@@ -117,7 +114,7 @@ def plot_outputs(result, t, y, path, *, title: str = 'Measured and model outputs
         ax.set_ylabel(f'y{i + 1}')
         ax.grid(alpha=0.3)
         _legend_above(ax, ncol=2)
-    axes[1].set_xlabel('t (s); block averages over the window')
+    axes[1].set_xlabel('t (s); the samples of the relay window')
     fig.suptitle(title)
     fig.tight_layout()
     return _save(fig, path)
@@ -255,7 +252,7 @@ def write_identify_report(directory, data, result, *, truth: dict | None = None,
               f'{result.block_width:g} s; segments: '
               + ', '.join(f'{SEGMENTS.get(s["kind"], s["kind"])} {s["start"]:g} s + {s["length"]:g} s'
                           for s in result.segments),
-              f'- Structure: {result.structure}; {"converged" if result.ok else "NOT CONVERGED"}; '
+              f'- Structure: {result.structure}; {"ok" if result.ok else "NOT OK: " + "; ".join(result.reasons)}; '
               f'{result.elapsed:.2f} s',
               f'- corr(u1, u2) over the window: {result.input_correlation:.3f}', '',
               '## Models (paper notation)', '', '```text']
@@ -266,8 +263,22 @@ def write_identify_report(directory, data, result, *, truth: dict | None = None,
     for name, fit in result.fits.items():
         lines.append(f'| {name} | {fit.structure} | {fit.fit_percent:.2f} | {fit.e_t:.3g} | {fit.cost:.3g} | '
                      f'{fit.path_correlation:.3f} | {"yes" if fit.converged else "no: " + fit.message} |')
+    lines += ['', '## Uncertainty', '',
+              'Radius of the 95 % band of each frequency response (from the parameter covariance), '
+              'relative to the response, from 0 to the model\'s phase crossover w_c:', '',
+              '| element | w_c (rad/s) | largest | at 0 (static gain) | at w_c | fitted on |',
+              '|---|---|---|---|---|---|']
+    for g in ELEMENTS:
+        band = result.uncertainty.get(g)
+        if band:
+            rel = np.asarray(band['relative'], dtype=float)
+            fit = result.fits[f'y{g[1]}']
+            lines.append(f'| {g} | {_number(band["w_c"])} | {percent(100 * band["max_relative"])} % | '
+                         f'{percent(100 * rel[0])} % | {percent(100 * rel[-1])} % | {fit.data} |')
+    lines += ['', '## Verdict', '']
+    lines += ([f'- not ok: {w}' for w in result.reasons] or ['- ok: the models can be used.'])
     lines += ['', '## Warnings', '']
-    lines += [f'- {w}' for w in result.warnings] or ['None: the record supports the model.']
+    lines += [f'- {w}' for w in result.notes] or ['None: the record supports the model.']
     if comparison is not None:
         lines += ['', '## Against the truth', '',
                   'e_f (eq. 36, %, w_c = phase crossover of the true element) and static-gain error (%):', '']

@@ -334,8 +334,15 @@ class TunerNode(Node):
         self.get_logger().info('model received:\n' + '\n'.join(
             self._models[n].format(n) for n in tuning.ELEMENTS))
         if self._autotuning:
-            return          # the autotune designs on it
+            return          # the autotune designs on it, and verifies the design on the plant
         if self.get_parameter('auto').value:
+            if values.get('ok', True) is False:
+                # The identifier says this model must not be used: no design (nor gains) from it
+                # without a measurement; the autotune, which verifies on the plant, still may.
+                self.get_logger().warning(
+                    'model not designed on: the identifier marks it not ok ('
+                    + '; '.join(values.get('reasons', []) or ['no reason given']) + ')')
+                return
             self._start('model')
 
     def _on_command(self, msg, info):

@@ -126,12 +126,16 @@ def test_progress_names_the_stages_on_stderr_only_when_asked(g1_csv, capsys):
     lines = captured.err.splitlines()
     stages = [re.match(r'fracid: +(\d+) % (.*) \(\d+\.\d s\)$', line) for line in lines]
     assert all(stages), lines
-    assert [m.group(2) for m in stages] == [
-        'y1 fo1: screening', 'y1 fo1: coarse refinement', 'y1 fo1: re-screening 1',
-        'y1 fo1: fine refinement', 'y2 fo1: screening', 'y2 fo1: coarse refinement',
-        'y2 fo1: re-screening 1', 'y2 fo1: fine refinement', 'done']
+    names = [m.group(2) for m in stages]
+    assert names[0] == 'y1 window fo1: screening' and names[-1] == 'done'
+    for output in ('y1', 'y2'):
+        for fit in ('window', 'record'):
+            # every fit goes through the stages of the global search in order
+            own = [n.split(': ')[1] for n in names if n.startswith(f'{output} {fit} fo1: ')]
+            assert own[:2] == ['screening', 'coarse refinement'] and own[-1] == 'fine refinement', (output, fit, own)
     percents = [int(m.group(1)) for m in stages]
-    assert percents == sorted(percents) and percents[0] == 0 and percents[4] == 50 and percents[-1] == 100
+    assert percents == sorted(percents) and percents[0] == 0 and percents[-1] == 100
+    assert percents[names.index('y2 window fo1: screening')] == 50
     assert 'fracid:' not in captured.out
     # Not a terminal and not asked: nothing on stderr.
     assert main(['identify', str(g1_csv), '--structure', 'fo1']) == 0

@@ -119,7 +119,9 @@ def test_a_window_too_short_is_refused(relay_record):
 @pytest.mark.parametrize('kwargs, match', [
     (dict(structure='fo3'), 'structure must be one of'),
     (dict(criterion='iae'), 'criterion must be one of'),
-    (dict(samples=300), 'power of two'),
+    (dict(samples=8), r'samples \(blocks M of the window\) must be an integer >= 16; got 8'),
+    (dict(samples=2.5), 'must be an integer'),
+    (dict(rest_before=(0, 0, 1)), 'rest_before must be four finite numbers'),
     (dict(window=-1.0), 'window must be a positive length'),
     (dict(fixed_delays={'g13': 1.0}), 'unknown element'),
     (dict(fixed_delays={'g12': -1.0}), 'fixed delay of g12 must be >= 0'),
@@ -152,24 +154,26 @@ def test_progress_reports_every_stage_in_order(relay_record):
     result = identify(relay_record('G1'), structure='auto', progress=lambda stage, f: seen.append((stage, f)))
     stages = [s for s, _ in seen]
     fractions = [f for _, f in seen]
-    assert stages[0] == 'y1 fo1: screening' and stages[-1] == 'done' and fractions[-1] == 1.0
+    assert stages[0] == 'y1 window fo1: screening' and stages[-1] == 'done' and fractions[-1] == 1.0
     assert fractions == sorted(fractions) and all(0.0 <= f <= 1.0 for f in fractions)
-    assert 'y2 fo1: fine refinement' in stages and 'y1 fo1: coarse refinement' in stages
+    assert 'y2 record fo1: fine refinement' in stages and 'y1 window fo1: coarse refinement' in stages
     # auto fits fo2 only where fo1 leaves structured residuals: not on the exact G1 record
     assert not any('fo2' in s for s in stages) and result.structure == 'fo1'
-    # y2 starts half-way: each output is half of the work
-    assert dict(seen)['y2 fo1: screening'] == 0.5
+    # y2 starts half-way: each output is half of the work; the record fit starts after the window fit
+    assert dict(seen)['y2 window fo1: screening'] == 0.5
+    assert 0.0 < dict(seen)['y1 record fo1: screening'] < 0.5
 
 
 def test_the_steady_levels_of_the_g1_record_are_static_equations_of_the_true_gains(relay_record):
     # G1's record rests at 0, steps loop 1 at 10 s and loop 2 at 110 s: the level before t0 is
     # found (the one after loop 1's step still creeps by more than 1e-4 and is left out), and
     # its static equation holds for the true G(0) to the creep that is left.
-    from fracid_ros.core.identification import _static_rows, _steady_spans
+    from fracid_ros.core.preparation import static_rows, steady_spans
     record = relay_record('G1')
-    spans = _steady_spans(record, float(record.t[0]), record.t0)
+    spans = steady_spans(record, float(record.t[0]), record.t0)
     assert len(spans) == 1 and 200.0 < spans[0][0] < spans[0][1] <= record.t0
-    du, dy, weight = _static_rows(record, spans, record.u[0], record.y[:4].mean(axis=0))
+    du, dy, weight, segment = static_rows(record, spans, record.u[0], record.y[:4].mean(axis=0))
+    assert segment.tolist() == [0]
     g0 = np.array([[12.8, -18.9], [6.6, -19.4]])
     np.testing.assert_allclose(du @ g0.T, dy, rtol=0, atol=3e-4 * np.abs(dy).max())
     assert weight[0] == pytest.approx(0.25 ** 2 * 270)
@@ -186,7 +190,9 @@ def test_the_trms_static_gains_match_the_simulators_linearisation():
     arr = run_relay_experiment(plant, make_controller(preset), preset['duration'],
                                preset['t0']).as_array()
     result = identify(Record.from_dataset_array(arr[:, arr[0] >= 57.0 - 1e-9]))
-    assert result.ok
+    # The verdict is honest about this plant: nonlinear and lightly damped, its record does not
+    # determine the resonances (issue of the TRMS resonance); the static gains it does.
+    assert not result.ok and any('uncertain' in r for r in result.reasons)
     gains = {g: result.models[g].static_gain() for g in ELEMENTS}
     # the exact linearisation at the operating point: G(0) = [[0.404, -0.024], [-1.674, 5.531]]
     assert gains['g11'] == pytest.approx(0.404, rel=0.02)

@@ -76,7 +76,7 @@ def corrupt(index, value):
 @pytest.mark.parametrize('arrays, match', [
     (corrupt(3, math.nan), r'y1 has 1 non-finite value\(s\), the first at sample 5'),
     (corrupt(2, math.inf), 'u2 has 1 non-finite'),
-    (corrupt(0, 2.6), 'time steps are not equally spaced'),
+    (corrupt(0, 2.9), 'time steps are not equally spaced: step 4'),
     (corrupt(0, 1.0), 'time must increase strictly'),
     ([a[:10] for a in make_arrays()], 'the record has 10 samples; at least 16'),
     (list(make_arrays()[:5]) + [np.zeros(64)], 'the relay never switched in'),
@@ -86,6 +86,20 @@ def corrupt(index, value):
 def test_bad_records_are_rejected_with_the_reason(arrays, match):
     with pytest.raises(InvalidRecordError, match=match):
         Record.from_arrays(*arrays[:5], relay=arrays[5])
+
+
+def test_jittered_stamps_are_kept_as_they_are_and_a_gap_is_refused_with_its_place():
+    t, u1, u2, y1, y2, relay = make_arrays()
+    rng = np.random.default_rng(3)
+    jittered = t + rng.uniform(-0.2, 0.2, t.size) * 0.5        # each stamp up to 20 % early or late
+    rec = Record.from_arrays(jittered, u1, u2, y1, y2, relay=relay)
+    np.testing.assert_array_equal(rec.t, jittered)
+    assert 0.2 < rec.stamp_jitter <= 0.8
+    assert Record.from_arrays(t, u1, u2, y1, y2, relay=relay).stamp_jitter < 1e-12
+    # one lost sample leaves a step of two periods
+    keep = np.arange(t.size) != 30
+    with pytest.raises(InvalidRecordError, match=r'step 29 \(t = 14.5 s\) is 1 s against a median of 0.5 s.*gap'):
+        Record.from_arrays(*(a[keep] for a in (t, u1, u2, y1, y2)), relay=relay[keep])
 
 
 def test_mismatched_lengths_are_named():

@@ -170,6 +170,80 @@ def block_pulse_integral_row_derivative(alpha: ArrayLike, m: int, h: float) -> t
     return row, drow
 
 
+def held_input_integral_row(alpha: ArrayLike, m: int, h: float, delay: ArrayLike = 0.0) -> FloatArray:
+    r"""
+    First row of the operational matrix that takes a held input to samples of its fractional integral.
+
+    For :math:`u` held at :math:`u_k` on :math:`[kh, (k+1)h)` and delayed by :math:`L = s h`,
+    exactly
+
+    .. math::
+
+        (I^\alpha u(\cdot - L))((k+1)h) = \sum_{q=0}^{k} p_q\, u_{k-q}, \qquad
+        p_q = \frac{h^\alpha}{\Gamma(\alpha + 1)} \big[(q+1-s)_+^\alpha - (q-s)_+^\alpha\big].
+
+    This is the input side of eq. 23 with the delay of eqs. 11-13 in it, exact for any
+    delay (the paper's :math:`E` shifts by whole blocks only; a delayed held input is still
+    held, between instants shifted by :math:`L`).  Its companion for the output is
+    :func:`block_pulse_integral_row` read on samples: the entries :math:`f_q` of eq. 10 are
+    also the weights of the product trapezoidal rule, so :math:`F^\alpha` maps the samples
+    :math:`y(h), \dots, y(Mh)` of a piecewise linear :math:`y` with :math:`y(0) = 0` exactly to
+    the samples of :math:`I^\alpha y`.  Together they give the model's samples at the sample
+    instants, the input exact and the output second-order (``paper-method.md``, facts 2, 3, 10).
+
+    ``alpha`` and ``delay`` broadcast over a leading batch axis; the result is ``(..., m)``.
+    """
+    return _held_rows(alpha, m, h, delay, derivatives=False)
+
+
+def held_input_integral_row_derivative(alpha: ArrayLike, m: int, h: float,
+                                       delay: ArrayLike = 0.0) -> tuple[FloatArray, FloatArray, FloatArray]:
+    r"""
+    The row of :func:`held_input_integral_row` and its derivatives in the order and the delay,
+
+    .. math::
+
+        \frac{\partial p_q}{\partial\alpha} = (\ln h - \psi(\alpha+1))\, p_q
+        + \frac{h^\alpha}{\Gamma(\alpha+1)}\big[x_1^\alpha \ln x_1 - x_0^\alpha \ln x_0\big],
+        \qquad
+        \frac{\partial p_q}{\partial L} = -\frac{\alpha h^{\alpha - 1}}{\Gamma(\alpha+1)}
+        \big[x_1^{\alpha-1} - x_0^{\alpha-1}\big],
+
+    with :math:`x_1 = (q + 1 - s)_+`, :math:`x_0 = (q - s)_+` (terms at :math:`x = 0` are 0; the
+    delay derivative's :math:`x^{\alpha-1}` is taken at :math:`x \ge 10^{-3}`: for orders below
+    1 it is unbounded where a sample meets the delayed switch).
+    """
+    return _held_rows(alpha, m, h, delay, derivatives=True)
+
+
+def _held_rows(alpha, m, h, delay, derivatives):
+    a = np.asarray(alpha, dtype=float)
+    if np.any(~np.isfinite(a)) or np.any(a < 0):
+        raise ValueError(f'integration orders must be finite and >= 0; got {alpha!r}')
+    s = np.broadcast_to(np.asarray(delay, dtype=float) / h, a.shape)
+    if np.any(~np.isfinite(s)) or np.any(s < 0):
+        raise ValueError(f'delays must be finite and >= 0; got {delay!r}')
+    q = np.arange(m, dtype=float)
+    x1 = np.clip(q + 1.0 - s[..., None], 0.0, None)
+    x0 = np.clip(q - s[..., None], 0.0, None)
+    aa = a[..., None]
+    with np.errstate(divide='ignore', invalid='ignore'):
+        p1 = np.where(x1 > 0, np.power(x1, aa), 0.0)
+        p0 = np.where(x0 > 0, np.power(x0, aa), 0.0)
+    scale = np.exp(a * np.log(h) - gammaln(a + 1.0))[..., None]
+    row = scale * (p1 - p0)
+    if not derivatives:
+        return row
+    with np.errstate(divide='ignore', invalid='ignore'):
+        l1 = np.where(x1 > 0, p1 * np.log(np.where(x1 > 0, x1, 1.0)), 0.0)
+        l0 = np.where(x0 > 0, p0 * np.log(np.where(x0 > 0, x0, 1.0)), 0.0)
+        d1 = np.where(x1 > 0, np.power(np.maximum(x1, 1e-3), aa - 1.0), 0.0)
+        d0 = np.where(x0 > 0, np.power(np.maximum(x0, 1e-3), aa - 1.0), 0.0)
+    d_alpha = row * (np.log(h) - digamma(a + 1.0))[..., None] + scale * (l1 - l0)
+    d_delay = -aa / h * scale * (d1 - d0)
+    return row, d_alpha, d_delay
+
+
 def delay_row(delay: float, m: int, h: float) -> FloatArray:
     """
     First row of the delay matrix :math:`E` for a delay of :math:`L = (n + \\varphi) h` (eqs. 11-12).

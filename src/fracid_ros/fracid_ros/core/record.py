@@ -27,6 +27,8 @@ from fracid_ros.core.errors import InvalidRecordError
 
 CSV_COLUMNS = ('t', 'u1', 'u2', 'y1', 'y2')
 MIN_SAMPLES = 16
+STAMP_JITTER_LIMIT = 0.75        # largest |step - median step| / median step accepted
+STAMP_JITTER_NOTE = 1e-3         # above this the identification says how much the stamps move
 
 
 @dataclass(frozen=True)
@@ -37,7 +39,8 @@ class Record:
     Attributes
     ----------
     t : ndarray, shape (n,)
-        Sample instants in s, uniformly spaced.
+        Sample instants in s, increasing; steps may jitter around their median by up to
+        :data:`STAMP_JITTER_LIMIT` of it (the inputs are held between the actual stamps).
     u, y : ndarray, shape (n, 2)
         Applied inputs (held until the next sample) and measured outputs.
     relay : ndarray of bool, shape (n,)
@@ -55,8 +58,13 @@ class Record:
 
     @property
     def sample_time(self) -> float:
-        """Sample period in s."""
+        """Mean sample period in s."""
         return float((self.t[-1] - self.t[0]) / (len(self.t) - 1))
+
+    @property
+    def stamp_jitter(self) -> float:
+        """Largest deviation of a time step from the mean period, as a fraction of it (0 when uniform)."""
+        return float(np.max(np.abs(np.diff(self.t) - self.sample_time)) / self.sample_time)
 
     @property
     def index_t0(self) -> int:
@@ -71,7 +79,8 @@ class Record:
 
         ``relay`` (0/1 per sample) or ``t0`` tells when the relay was switched in; with both,
         ``t0`` wins.  Raises :class:`InvalidRecordError` naming the first problem found:
-        mismatched lengths, too few samples, non-finite values, non-uniform or decreasing time,
+        mismatched lengths, too few samples, non-finite values, decreasing time or a step far from the
+        median (a gap, a repeated stamp),
         a relay that never switches in, or no sample before t0.
         """
         names = ('t', 'u1', 'u2', 'y1', 'y2')
@@ -102,13 +111,17 @@ class Record:
             k = int(np.flatnonzero(dt <= 0)[0])
             raise InvalidRecordError(
                 f'time must increase strictly; t[{k + 1}] = {tt[k + 1]} after t[{k}] = {tt[k]}')
-        ts = (tt[-1] - tt[0]) / (n - 1)
-        jitter = np.max(np.abs(dt - ts))
-        if jitter > 1e-3 * ts:
-            k = int(np.argmax(np.abs(dt - ts)))
+        ts = float(np.median(dt))
+        # Stamps of a real rig jitter; the inputs are held between the actual stamps and the
+        # outputs interpolated between them, so jitter costs nothing as long as every step is
+        # a step (a gap of a lost sample or a repeated stamp is refused).
+        worst = int(np.argmax(np.abs(dt - ts)))
+        if abs(dt[worst] - ts) > STAMP_JITTER_LIMIT * ts:
             raise InvalidRecordError(
-                f'time steps are not equally spaced: step {k} is {dt[k]:.6g} s against a mean of '
-                f'{ts:.6g} s (tolerance 0.1 %); resample the record first')
+                f'time steps are not equally spaced: step {worst} (t = {tt[worst]:.10g} s) is {dt[worst]:.6g} s '
+                f'against a median of {ts:.6g} s; stamps may jitter by up to '
+                f'{100 * STAMP_JITTER_LIMIT:.0f} % of the period, a gap (lost samples) or a repeated stamp '
+                f'is refused: cut the record there or fill the gap')
         if t0 is None:
             if relay is None:
                 raise InvalidRecordError('neither a relay column nor t0 tells when the relay was switched in')

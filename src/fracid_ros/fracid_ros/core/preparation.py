@@ -1,0 +1,455 @@
+r"""
+Record preparation: what a record says about its own initial state, and the data of each fit.
+
+A relay record has up to four parts: an initial rest (the process at rest before the setpoint
+steps), the setpoint transient, steady levels (where the loops have settled, e.g. between
+staggered or probe steps) and the relay window from t0.  What can be fitted depends on which of
+them the record holds and which are trustworthy:
+
+* the **window problem**: the relay window, from a stretch of the steady span before it (so
+  the fit sees the level it starts from), plus one static equation per other steady level in
+  the record, :math:`\bar y_s - y_{ref} = G(0)(\bar u_s - u_{ref})`, relative to the level before
+  the window.  It needs the loops settled before the window; it does not need a rest.
+* the **record problem**: the record from its initial rest through the relay window in one
+  segment (or, when the record is far longer than the window, the transient as a second
+  segment), plus the steady levels as static equations relative to the rest.  It needs a rest
+  that is one: the inputs constant at the start *and* the outputs not moving before them
+  (a strictly proper plant cannot answer an input before it changes; a record that starts at
+  the setpoint step shows its inputs constant for a few samples only because the plant's dead
+  time holds the outputs, and is not at rest, see :func:`initial_rest`).  A user who knows the
+  state before the record can say so (``rest_before``).
+
+Blocks are the record's samples (or ``M`` blocks over the window); a window need not hold a
+power of two of them: the evaluation is a causal convolution (by FFT), and the dense Haar
+reference pads to the next power of two without changing the first blocks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from dataclasses import field
+import math
+
+import numpy as np
+
+from fracid_ros.core.errors import IdentificationError
+from fracid_ros.core.record import linear_block_averages
+from fracid_ros.core.record import Record
+from fracid_ros.core.record import STAMP_JITTER_NOTE
+from fracid_ros.core.record import zoh_block_averages
+
+MIN_WINDOW_SAMPLES = 32
+REST_MIN_SAMPLES = 4        # an initial rest holds at least this many samples
+PRE_WINDOW_FRACTION = 0.5   # the window problem starts this fraction of the window before it
+PRE_WINDOW_MIN = 4          # and needs at least this many settled samples there
+TRANSIENT_BLOCKS = 16       # the record segment's blocks, at most, per block of the relay window
+RECORD_BLOCKS = 16384       # (or this many): longer records fit their transient as a second segment
+SETTLED_DRIFT = 1e-3        # a pre-window span drifting by more than this fraction of the window's swing is not settled
+STEADY_TOLERANCE = 0.001    # a steady span's signals stay within this fraction of their excursion
+STEADY_MIN_SAMPLES = 20     # and hold at least this many samples (and 5 % of the span searched)
+STEADY_DRIFT = 1e-4         # and drift by less than this fraction of the excursion
+STATIC_WEIGHT = 0.25        # residual weight of a steady span's static row per root of its samples
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One span of the record: the held inputs on a uniform grid and the output samples, as deviations."""
+
+    kind: str                    # 'window', 'record' or 'transient'
+    start: float                 # s, absolute
+    length: float                # s
+    inputs_fine: np.ndarray      # (2, grid): held inputs averaged over each grid step
+    times: np.ndarray            # (n,) sample instants after the start, s
+    outputs: np.ndarray          # (n, 2) samples, deviations from y_ref
+    in_window: np.ndarray        # (n,) the sample lies in the relay window
+    u_ref: np.ndarray            # (2,)
+    y_ref: np.ndarray            # (2,)
+    free_level: bool = True      # the output level is fitted (False: the user gave it)
+
+
+@dataclass(frozen=True)
+class Problem:
+    """The data of one fit: its segments (on one grid), their samples, static rows, the relay window's rows."""
+
+    kind: str                    # 'window' or 'record'
+    h: float                     # block width of the window's M blocks, s
+    ratio: int                   # grid steps per block
+    grid: int                    # grid steps per segment
+    segments: tuple
+    static: tuple | None         # (du (r, 2), dy (r, 2), weight (r,), segment (r,))
+
+    @property
+    def h_fine(self) -> float:
+        return self.h / self.ratio
+
+    @property
+    def levels(self) -> np.ndarray:
+        return np.array([seg.free_level for seg in self.segments])
+
+    @property
+    def relay_rows(self) -> np.ndarray:
+        """Indices of the relay window's samples among the stacked rows (segment after segment)."""
+        return np.flatnonzero(np.concatenate([seg.in_window for seg in self.segments]))
+
+    @property
+    def segment_of_rows(self) -> np.ndarray:
+        return np.concatenate([np.full(len(seg.times), k) for k, seg in enumerate(self.segments)])
+
+    def rows(self, i: int, weights: np.ndarray | None = None):
+        """The samples of output i as :class:`fracid_ros.core.problem.SampleRows`."""
+        from fracid_ros.core.problem import SampleRows
+        time = np.concatenate([seg.times for seg in self.segments])
+        value = np.concatenate([seg.outputs[:, i] for seg in self.segments])
+        return SampleRows(self.segment_of_rows, time, value, np.ones(len(value)) if weights is None else weights)
+
+    @property
+    def inputs_fine(self) -> np.ndarray:
+        return np.stack([seg.inputs_fine for seg in self.segments])
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """What :func:`prepare` found in the record: the window, the fits it allows, and why."""
+
+    h: float
+    ratio: int
+    window: tuple                # relay window (start, length), s
+    window_samples: int          # blocks M of the relay window
+    problems: dict               # 'window', 'record' -> Problem (those the record allows)
+    input_correlation: float     # corr(u1, u2) over the window
+    relay_ss: tuple              # steady state before the window (u (2,), y (2,))
+    notes: list = field(default_factory=list)      # what the record handling decided, and why
+    rest: int = 0                # samples of the initial rest (0: none)
+    settled: bool = True         # the loops had settled before the window
+
+
+def _segment(record: Record, kind: str, start: float, length: float, grid: int, h_fine: float,
+             u_ref: np.ndarray, y_ref: np.ndarray, window: tuple, free_level: bool = True) -> Segment:
+    t = record.t
+    ts = record.sample_time
+    inputs_fine = zoh_block_averages(t, record.u - u_ref, start, h_fine, grid).T
+    inside = (t >= start - 1e-9 * ts) & (t < start + length - 1e-9 * ts) & (t <= start + grid * h_fine + 1e-9 * ts)
+    times = np.maximum(t[inside] - start, 0.0)
+    in_window = (t[inside] >= window[0] - 1e-9 * ts) & (t[inside] < window[0] + window[1] - 1e-9 * ts)
+    return Segment(kind, start, length, inputs_fine, times, record.y[inside] - y_ref, in_window, u_ref, y_ref,
+                   free_level)
+
+
+def noise_scale(values: np.ndarray) -> np.ndarray:
+    """Robust sample-to-sample noise standard deviation per column (median absolute difference)."""
+    if len(values) < 3:
+        return np.zeros(values.shape[1:])
+    return np.median(np.abs(np.diff(values, axis=0)), axis=0) / (0.6745 * math.sqrt(2.0))
+
+
+def settling_time(record: Record, start: float, span: float) -> float:
+    """
+    Time after which the inputs stay at their steady state before ``start`` (s).
+
+    An input has settled once it stays within 1 % of its excursion before the window, or within
+    four standard deviations of its fluctuation over the last ``span`` s (noise fed back by the
+    loops), of its mean over that span.
+    """
+    t = record.t
+    before = t < start
+    last = before & (t >= start - span)
+    u_ss = record.u[last].mean(axis=0)
+    excursion = np.ptp(record.u[before], axis=0)
+    tol = np.maximum(0.01 * excursion, 4.0 * record.u[last].std(axis=0)) + 1e-12
+    moving = np.flatnonzero(np.any(np.abs(record.u[before] - u_ss) > tol, axis=1))
+    return float(t[moving[-1] + 1]) if moving.size else float(t[0])
+
+
+def steady_spans(record: Record, t_from: float, t_until: float, skip_initial: bool = True) -> list[tuple[float, float]]:
+    r"""
+    The spans between ``t_from`` and ``t_until`` where the process rests at a level.
+
+    Where the inputs *and* the outputs stay within :data:`STEADY_TOLERANCE` of their excursion
+    over the searched span (plus four times the sample-to-sample noise) for at least a twentieth
+    of it, the process rests; the later half of each such run (the slowest tails have died out
+    there) is returned, as ``(start, end)`` times, unless (``skip_initial``) the inputs there are
+    still at their values of ``t_from`` (the initial rest itself).
+    """
+    t = record.t
+    span = (t >= t_from) & (t < t_until)
+    n = int(span.sum())
+    if n < 4 * STEADY_MIN_SAMPLES:
+        return []
+    ts = record.t[span]
+    z = np.column_stack([record.u[span], record.y[span]])
+    noise = noise_scale(z)
+    tol = STEADY_TOLERANCE * np.ptp(z, axis=0) + 4.0 * noise + 1e-12
+    width = max(STEADY_MIN_SAMPLES, n // 20)
+    # A window is quiet when every signal stays within tol of the window's median.
+    starts = np.arange(0, n - width + 1, max(1, width // 4))
+    quiet = np.array([np.all(np.abs(z[k:k + width] - np.median(z[k:k + width], axis=0)) <= tol)
+                      for k in starts])
+    spans, k = [], 0
+    while k < len(starts):
+        if not quiet[k]:
+            k += 1
+            continue
+        first = k
+        while k + 1 < len(starts) and quiet[k + 1]:
+            k += 1
+        lo, hi = starts[first], starts[k] + width
+        lo = lo + (hi - lo) // 2
+        # Flat, not creeping: the two halves' means agree to STEADY_DRIFT of the excursion (a
+        # slow tail still 0.1 % from its level is a static equation 0.1 % wrong, which on
+        # noise-free data is all the residual there is).
+        half = (hi - lo) // 2
+        drift = np.abs(z[lo + half:hi].mean(axis=0) - z[lo:lo + half].mean(axis=0))
+        flat = np.all(drift <= STEADY_DRIFT * np.ptp(z, axis=0) + 3.0 * noise / math.sqrt(max(half, 1)) + 1e-12)
+        moved = np.any(np.abs(z[lo:hi, :2].mean(axis=0) - z[0, :2]) > tol[:2])
+        if flat and (moved or not skip_initial):
+            spans.append((float(ts[lo]), float(ts[hi - 1]) + record.sample_time))
+        k += 1
+    return spans
+
+
+def static_rows(record: Record, spans: list, u_ref: np.ndarray, y_ref: np.ndarray, segment: int = 0) -> tuple | None:
+    r"""
+    One static equation per output and steady span: :math:`\bar y - y_{ref} = G(0)\,(\bar u - u_{ref})`.
+
+    Weighted as :data:`STATIC_WEIGHT` squared times the span's samples.  They pin the static
+    gains, which the relay oscillation carries little of; on a lightly damped plant they also
+    keep the fit from trading wrong static gains for ringing it cannot follow, because they ask
+    for the level and not for the transient into it (measured on the TRMS yaw: both yaw paths'
+    static gains wrong in sign without them, within 5 % of the linearisation's with them).
+    ``y_ref`` is the level of ``segment``, which the fit adjusts: the rows share that level.
+
+    Returns ``(du (r, 2), dy (r, 2), weight in samples (r,), segment (r,))`` or None.
+    """
+    rows = []
+    for lo, hi in spans:
+        inside = (record.t >= lo) & (record.t < hi)
+        if inside.sum() >= 2:
+            # Weighed as a fraction of its samples: a span is steady only to STEADY_DRIFT, and a
+            # full weight lets that residual creep bias an otherwise exact fit (G1, noise-free).
+            rows.append((record.u[inside].mean(axis=0) - u_ref, record.y[inside].mean(axis=0) - y_ref,
+                         STATIC_WEIGHT ** 2 * float(inside.sum())))
+    if not rows:
+        return None
+    return (np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
+            np.array([r[2] for r in rows]), np.full(len(rows), segment))
+
+
+def initial_rest(record: Record) -> tuple[int, str | None]:
+    """
+    Samples at the start of the record during which the process rests, and why not if none.
+
+    The inputs must not move (within 1e-3 of their range plus six times their sample-to-sample
+    noise, around the median of the first four samples: noise fed back through the loops moves
+    them from the first sample on), *and* the outputs must not move before the inputs do.  A
+    strictly proper plant answers an input change one sample later at the earliest; outputs
+    that move while the inputs are still constant answer inputs from before the record (a
+    record that starts at the setpoint step, or after it), and the record's first samples are
+    not a rest even though its inputs hold still (the plant's dead time held the outputs).
+    """
+    pre = record.u[:record.index_t0]
+    ypre = record.y[:record.index_t0]
+    if len(pre) < REST_MIN_SAMPLES + 1:
+        return 0, None
+    noise = noise_scale(pre)
+    tol = 1e-3 * np.ptp(record.u, axis=0) + 6.0 * noise + 1e-12
+    moved = np.flatnonzero(np.any(np.abs(pre - np.median(pre[:4], axis=0)) > tol, axis=1))
+    rest = int(moved[0]) if moved.size else len(pre)
+    if rest < REST_MIN_SAMPLES:
+        return 0, None
+    ynoise = noise_scale(ypre)
+    ytol = 1e-3 * np.ptp(record.y, axis=0) + 6.0 * ynoise + 1e-12
+    ymoved = np.flatnonzero(np.any(np.abs(ypre - np.median(ypre[:4], axis=0)) > ytol, axis=1))
+    first_y = int(ymoved[0]) if ymoved.size else len(ypre)
+    if first_y <= rest and rest < len(pre):
+        return 0, (f'the outputs move at sample {first_y} while the inputs hold still until sample {rest}: '
+                   f'the record does not start at rest (it starts at or after a step), so its transient '
+                   f'is not fitted; give the state before the record (rest_before) if it is known')
+    if first_y < rest:
+        return 0, (f'the outputs move at sample {first_y} while the inputs hold still: the record does '
+                   f'not start at rest')
+    return rest, None
+
+
+def _pre_window(record: Record, start: float, length: float, h: float, wanted: float | None) -> tuple[float, bool, str | None]:
+    """Length of the settled span used before the window (a whole number of blocks), and whether it is settled."""
+    t = record.t
+    ts = record.sample_time
+    available = start - float(t[0])
+    t_settled = settling_time(record, start, min(20 * ts, available))
+    span = min(PRE_WINDOW_FRACTION * length if wanted is None else wanted, start - t_settled)
+    blocks = int(math.floor(span / h + 1e-9))
+    if blocks * h < PRE_WINDOW_MIN * ts:
+        return 0.0, False, (f'the inputs settle only {start - t_settled:.4g} s before the window: '
+                            f'the window does not start from a steady state')
+    span = blocks * h
+    pre = (t >= start - span - 1e-9 * ts) & (t < start - 1e-9 * ts)
+    win = (t >= start) & (t < start + length)
+    half = int(pre.sum()) // 2
+    z = record.y[pre]
+    drift = np.abs(z[half:].mean(axis=0) - z[:half].mean(axis=0))
+    swing = np.ptp(record.y[win], axis=0) + 1e-300
+    noise = noise_scale(z) / math.sqrt(max(half, 1))
+    if np.any(drift > SETTLED_DRIFT * swing + 4.0 * noise):
+        k = int(np.argmax(drift / swing))
+        return span, False, (f'y{k + 1} drifts by {100 * drift[k] / swing[k]:.1f} % of its swing over the '
+                             f'{span:.4g} s before the window: the loops had not settled')
+    return span, True, None
+
+
+def prepare(record: Record, options) -> Prepared:
+    """
+    Cut the relay window, find the rest and the steady levels, and form the data of each fit.
+
+    Raises :class:`IdentificationError` for a window that holds too few samples, an input that
+    does not move over it, or a record that allows no fit (no settled span before the window
+    and no rest at its start).
+    """
+    ts = record.sample_time
+    t = record.t
+    notes = []
+    if record.stamp_jitter > STAMP_JITTER_NOTE:
+        dt = np.diff(t)
+        notes.append(f'the sample stamps jitter: steps from {dt.min():.6g} to {dt.max():.6g} s around a mean of '
+                     f'{ts:.6g} s (up to {100 * record.stamp_jitter:.1f} % of it); the inputs are taken as held '
+                     f'between the actual stamps and the outputs as linear between them, nothing is resampled')
+    start = record.t0 + float(options.start)
+    start = float(t[np.argmin(np.abs(t - start))])       # windows start at a sample instant
+    if start <= t[0]:
+        raise IdentificationError(
+            f'the window starts at {start:g} s, at or before the first sample ({t[0]:g} s): no sample '
+            f'before it gives the steady state; start = {options.start} s relative to t0 = {record.t0:g} s')
+    end = float(t[-1]) + ts                               # the last command is held one period
+    length = options.window if options.window is not None else end - start
+    length = min(length, end - start)
+    n_window = int(round(length / ts))
+    if n_window < MIN_WINDOW_SAMPLES:
+        raise IdentificationError(
+            f'the window holds {n_window} samples ({length:g} s from {start:g} s); '
+            f'at least {MIN_WINDOW_SAMPLES} are needed')
+    if options.samples is None:
+        m_window = n_window
+        h = ts                                            # one block per sample
+        length = n_window * ts
+    else:
+        m_window = options.samples
+        h = length / m_window
+    if options.oversample is not None:
+        ratio = max(1, options.oversample)
+    else:
+        ratio = 1 if h <= ts * (1 + 1e-9) else 1 << int(math.ceil(math.log2(h / ts - 1e-9)))
+    win = (t >= start) & (t < start + length)
+    pre_span, settled, why = _pre_window(record, start, length, h, options.steady_window)
+    if why:
+        notes.append(why)
+    pre = (t >= start - pre_span - 1e-9 * ts) & (t < start - 1e-9 * ts)
+    if pre.sum() == 0:
+        pre = t < start
+        pre &= t >= t[pre][-1] - 1e-9 * ts if pre.any() else pre
+    u_ss, y_ss = record.u[pre].mean(axis=0), record.y[pre].mean(axis=0)
+    uw = record.u[win] - u_ss
+    for j in range(2):
+        if np.ptp(uw[:, j]) <= 1e-12 * (1 + np.max(np.abs(record.u[:, j]))):
+            raise IdentificationError(
+                f'u{j + 1} is constant over the window ({record.u[win][0, j]:g}): nothing identifies '
+                f'g1{j + 1} and g2{j + 1}; expected a relay excitation')
+    corr = float(np.corrcoef(uw[:, 0], uw[:, 1])[0, 1])
+    problems = {}
+    # -- the window problem: from the settled span before the window, with the other levels
+    if settled and options.transient != 'on':
+        offset = int(round(pre_span / h))
+        seg_start = start - offset * h
+        m = offset + m_window
+        window_seg = _segment(record, 'window', seg_start, offset * h + length, m * ratio, h / ratio, u_ss, y_ss,
+                              (start, length))
+        levels = [s for s in steady_spans(record, float(t[0]), seg_start - 1e-9 * ts, skip_initial=False)]
+        static = static_rows(record, levels, u_ss, y_ss, segment=0)
+        problems['window'] = Problem('window', h, ratio, m * ratio, (window_seg,), static)
+    # -- the record problem: from the rest at the start
+    rest = 0
+    if options.transient != 'off':
+        rest_before = getattr(options, 'rest_before', None)
+        free = True
+        if rest_before is not None:
+            record = with_rest_before(record, rest_before, max(REST_MIN_SAMPLES, int(math.ceil(h / ts)) + 1))
+            rest = int(np.count_nonzero(record.t < t[0] - 0.5 * ts))
+            u_rest = np.asarray(rest_before[:2], dtype=float)
+            y_rest = np.asarray(rest_before[2:], dtype=float)
+            free = False
+            notes.append(f'the process rests at u = {_fmt(u_rest)}, y = {_fmt(y_rest)} before the record '
+                         f'(as given): the record is fitted from its first sample')
+        else:
+            rest, why_not = initial_rest(record)
+            if why_not:
+                notes.append(why_not)
+            if rest:
+                u_rest, y_rest = record.u[:rest].mean(axis=0), record.y[:rest].mean(axis=0)
+        first = float(record.t[0])
+        if rest:
+            problem = _record_problem(record, options, start, length, m_window, h, ratio, first, u_rest, y_rest,
+                                      free, problems.get('window'), u_ss, y_ss, pre_span)
+            if problem is not None:
+                problems['record'] = problem
+        elif options.transient == 'on':
+            raise IdentificationError(
+                'transient = on, but the record does not start at rest'
+                + (f' ({notes[-1]})' if notes else f': the inputs move within its first {REST_MIN_SAMPLES} samples')
+                + '; record from before the setpoint step, or give the state before it (rest_before)')
+    if not problems:
+        reason = '; '.join(notes) if notes else 'no settled span before the window'
+        raise IdentificationError(
+            f'the record allows no fit: the window does not start from a steady state and the record does not '
+            f'start at rest ({reason}); record from before the setpoint step, or switch the relays in once '
+            f'the loops have settled')
+    return Prepared(h, ratio, (start, length), m_window, problems, corr, (u_ss, y_ss), notes, rest, settled)
+
+
+def _fmt(values) -> str:
+    return '(' + ', '.join(f'{v:.6g}' for v in values) + ')'
+
+
+def with_rest_before(record: Record, rest_before, count: int) -> Record:
+    """The record with ``count`` samples of the given rest (u1, u2, y1, y2) before its first one."""
+    values = np.asarray(rest_before, dtype=float)
+    if values.shape != (4,) or not np.all(np.isfinite(values)):
+        raise IdentificationError(f'rest_before must be four finite numbers (u1, u2, y1, y2); got {rest_before!r}')
+    ts = record.sample_time
+    t = np.concatenate([record.t[0] - ts * np.arange(count, 0, -1), record.t])
+    u = np.vstack([np.tile(values[:2], (count, 1)), record.u])
+    y = np.vstack([np.tile(values[2:], (count, 1)), record.y])
+    return Record.from_arrays(t, u[:, 0], u[:, 1], y[:, 0], y[:, 1], t0=record.t0)
+
+
+def _record_problem(record, options, start, length, m_window, h, ratio, first, u_rest, y_rest, free,
+                    window_problem, u_ss, y_ss, pre_span):
+    """The record from its rest through the window: one segment, or the transient as a second."""
+    t = record.t
+    ts = record.sample_time
+    window = (start, length)
+    # the segment starts at the first block boundary (counted back from the window) inside the record
+    offset = int(math.floor((start - first) / h + 1e-9))
+    seg_start = start - offset * h
+    m = offset + m_window
+    spans = steady_spans(record, float(t[0]), start)
+    if m <= max(TRANSIENT_BLOCKS * m_window, RECORD_BLOCKS) or window_problem is None:
+        seg = _segment(record, 'record', seg_start, start + length - seg_start, m * ratio, h / ratio, u_rest, y_rest,
+                       window, free)
+        static = static_rows(record, spans, u_rest, y_rest, segment=0)
+        return Problem('record', h, ratio, m * ratio, (seg,), static)
+    # Too long for one segment: the transient from the rest until the inputs have settled is a
+    # second segment (at most TRANSIENT_BLOCKS window lengths); what follows before the window is
+    # steady and enters as static rows relative to the rest.
+    t_settled = settling_time(record, start, min(20 * ts, start - float(t[0])))
+    # half as long again as the inputs took to settle: the outputs' slow tails
+    needed = int(math.ceil(1.5 * (t_settled - seg_start) / h)) + 1
+    m_tr = min(TRANSIENT_BLOCKS * m_window, max(window_problem.grid // ratio, needed))
+    grid = max(window_problem.grid, m_tr * ratio)
+    t_len = min(start - seg_start, m_tr * h)
+    wseg = window_problem.segments[0]
+    window_seg = _segment(record, 'window', wseg.start, wseg.length, grid, h / ratio, u_ss, y_ss, window)
+    transient = _segment(record, 'transient', seg_start, t_len, grid, h / ratio, u_rest, y_rest, window, free)
+    steady = [(lo, hi) for lo, hi in spans if lo >= seg_start + t_len]
+    if not steady:
+        # what is left before the window is steady: its mean is one static equation per output
+        steady = [(seg_start + t_len, start)]
+    static = static_rows(record, steady, u_rest, y_rest, segment=1)
+    return Problem('record', h, ratio, grid, (window_seg, transient), static)

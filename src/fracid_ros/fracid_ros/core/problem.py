@@ -1,0 +1,485 @@
+r"""
+The least-squares problem of one output: its two paths, its segments and its static rows.
+
+Each output is fitted with both of its paths at once (eqs. 32-34),
+
+.. math::
+
+    \hat y_i = g_{i1} u_1 + g_{i2} u_2
+             = U_1^T E_H N_{i1} D_{i1}^{-1} H_M + U_2^T E_H N_{i2} D_{i2}^{-1} H_M ,
+
+evaluated through the cancellation of the Haar matrices at the collocation points
+(:mod:`fracid_ros.core.haar`): every response is a causal convolution of the block inputs with
+the block-pulse kernel :math:`N_F D_F^{-1}`.
+
+The problem is linear in each path's static gain and in each segment's output level, so those
+are projected out (variable projection, Golub and Pereyra 1973; Kaufman's Jacobian): the
+optimiser sees only the nonlinear parameters (time constants, orders, delay).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from dataclasses import replace
+import math
+
+import numpy as np
+
+from fracid_ros.core.haar import block_pulse_integral_row_derivative
+from fracid_ros.core.haar import causal_convolve
+from fracid_ros.core.haar import held_input_integral_row
+from fracid_ros.core.haar import held_input_integral_row_derivative
+from fracid_ros.core.haar import series_inverse
+from fracid_ros.core.models import FractionalModel
+from fracid_ros.core.models import kernel_diverges
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """
+    Search box of the nonlinear parameters of one path.
+
+    ``tau`` is the characteristic time in s (:math:`a_1 = \\tau^{l}`); None means from the block
+    width to five window lengths.  ``delay`` None means [0, window / 4].
+    """
+
+    tau: tuple[float, float] | None = None
+    order: tuple[float, float] = (0.3, 1.6)
+    order_gap: tuple[float, float] = (0.2, 1.5)     # fo2: l2 - l1
+    delay: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        for name in ('tau', 'order', 'order_gap', 'delay'):
+            b = getattr(self, name)
+            if b is None:
+                continue
+            if len(b) != 2 or not all(math.isfinite(v) for v in b) or not b[0] < b[1]:
+                raise ValueError(f'bounds.{name} must be (low, high) with low < high; got {b!r}')
+        if self.order[0] <= 0 or (self.tau is not None and self.tau[0] <= 0):
+            raise ValueError(f'order and tau bounds must be positive; got order={self.order}, tau={self.tau}')
+        if self.delay is not None and self.delay[0] < 0:
+            raise ValueError(f'delay bounds must be >= 0; got {self.delay}')
+
+
+
+# --------------------------------------------------------------------------------------------
+# Path structures: parameter vectors, boxes, kernels.
+
+_PARAM_NAMES = {
+    'fo1': ('log_tau', 'order', 'delay'),
+    'foptd': ('log_tau', 'delay'),
+    'fo2': ('log_tau1', 'log_tau2', 'order1', 'order_gap', 'delay'),
+}
+
+
+class PathStructure:
+    """Nonlinear parameters of one path of a given structure, with an optional fixed delay."""
+
+    def __init__(self, structure: str, bounds: Bounds, fixed_delay: float | None,
+                 tau_box: tuple[float, float], delay_box: tuple[float, float]) -> None:
+        self.structure = structure
+        self.fixed_delay = fixed_delay
+        names = list(_PARAM_NAMES[structure])
+        box = {
+            'log_tau': (math.log(tau_box[0]), math.log(tau_box[1])),
+            'log_tau1': (math.log(tau_box[0]), math.log(tau_box[1])),
+            'log_tau2': (math.log(tau_box[0]), math.log(tau_box[1])),
+            'order': bounds.order,
+            'order1': bounds.order,
+            'order_gap': bounds.order_gap,
+            'delay': delay_box,
+        }
+        if fixed_delay is not None:
+            names.remove('delay')
+        self.names = tuple(names)
+        self.lower = np.array([box[n][0] for n in names])
+        self.upper = np.array([box[n][1] for n in names])
+
+    @property
+    def size(self) -> int:
+        return len(self.names)
+
+    def delays(self, theta: np.ndarray) -> np.ndarray:
+        if self.fixed_delay is not None:
+            return np.full(theta.shape[:-1], self.fixed_delay)
+        return theta[..., self.names.index('delay')]
+
+    def operator_rows(self, theta: np.ndarray, m: int, h: float, derivatives: bool = False):
+        r"""
+        First rows of :math:`N` and :math:`D` (unit gain) for a batch, and their derivatives.
+
+        ``fo1``: :math:`D = \tau^l I + F^l`, :math:`N = P^l_L`.  ``fo2``: :math:`D = \tau_2^{l_2} I +
+        \tau_1^{l_1} F^{l_2 - l_1} + F^{l_2}`, :math:`N = P^{l_2}_L` (eqs. 19-20 with :math:`a_0 = 1`),
+        :math:`F` of eq. 10 acting on the output's samples and :math:`P_L` the delayed held input's
+        exact row (:func:`fracid_ros.core.haar.held_input_integral_row`).  With ``derivatives``,
+        also the rows of :math:`\partial N/\partial\theta_k` and :math:`\partial D/\partial\theta_k`
+        for every parameter (the delay last), shape (p, k, m).
+        """
+        p = theta.shape[0]
+        delays = self.delays(theta)
+        free_delay = self.fixed_delay is None
+        if self.structure == 'fo2':
+            lt1, lt2, l1, gap = theta[:, 0], theta[:, 1], theta[:, 2], theta[:, 3]
+            l2 = l1 + gap
+            t1, t2 = np.exp(lt1 * l1), np.exp(lt2 * l2)
+            rows, drows = block_pulse_integral_row_derivative(np.concatenate([gap, l2]), m, h)
+            f_gap, f_top = rows[:p], rows[p:]
+            d = t1[:, None] * f_gap + f_top
+            d[:, 0] += t2
+            if not derivatives:
+                return held_input_integral_row(l2, m, h, delays), d
+            n, dn_top, dn_delay = held_input_integral_row_derivative(l2, m, h, delays)
+            df_gap, df_top = drows[:p], drows[p:]
+            k = 4 + free_delay
+            dn = np.zeros((p, k, m))
+            dd = np.zeros((p, k, m))
+            dd[:, 0] = (l1 * t1)[:, None] * f_gap                       # d/d log tau1
+            dd[:, 1, 0] = l2 * t2                                       # d/d log tau2
+            dn[:, 2] = dn_top                                           # d/d l1 (gap held)
+            dd[:, 2] = (t1 * lt1)[:, None] * f_gap + df_top
+            dd[:, 2, 0] += t2 * lt2
+            dn[:, 3] = dn_top                                           # d/d gap (l1 held)
+            dd[:, 3] = t1[:, None] * df_gap + df_top
+            dd[:, 3, 0] += t2 * lt2
+            if free_delay:
+                dn[:, 4] = dn_delay                                     # d/d L
+            return n, d, dn, dd
+        order = theta[:, 1] if self.structure == 'fo1' else np.ones(p)
+        lt = theta[:, 0]
+        t = np.exp(lt * order)
+        f_top, df_top = block_pulse_integral_row_derivative(order, m, h)
+        d = f_top.copy()
+        d[:, 0] += t
+        if not derivatives:
+            return held_input_integral_row(order, m, h, delays), d
+        n, dn_top, dn_delay = held_input_integral_row_derivative(order, m, h, delays)
+        k = (2 if self.structure == 'fo1' else 1) + free_delay
+        dn = np.zeros((p, k, m))
+        dd = np.zeros((p, k, m))
+        dd[:, 0, 0] = order * t                                          # d/d log tau
+        if self.structure == 'fo1':
+            dn[:, 1] = dn_top                                            # d/d l
+            dd[:, 1] = df_top
+            dd[:, 1, 0] += t * lt
+        if free_delay:
+            dn[:, -1] = dn_delay                                         # d/d L
+        return n, d, dn, dd
+
+    def kernels(self, theta: np.ndarray, m: int, h: float) -> np.ndarray:
+        """Unit-gain pulse responses N D^-1 (samples at the grid's ends) for a batch of parameter vectors."""
+        n, d = self.operator_rows(theta, m, h)
+        return causal_convolve(n, series_inverse(d), m)
+
+    def model(self, gain: float, theta: np.ndarray) -> FractionalModel:
+        delay = float(self.delays(theta))
+        if self.structure == 'fo2':
+            l1 = float(theta[2])
+            l2 = l1 + float(theta[3])
+            return FractionalModel.double_pole(gain, math.exp(theta[1] * l2), l2,
+                                               math.exp(theta[0] * l1), l1, 1.0, delay)
+        order = float(theta[1]) if self.structure == 'fo1' else 1.0
+        m = FractionalModel.single_pole(gain, math.exp(theta[0] * order), order, 1.0, delay)
+        return m if self.structure == 'fo1' else replace(m, structure='foptd')
+
+    def readable(self, gain: float, theta: np.ndarray, prefix: str) -> dict:
+        out = {f'{prefix}.gain': gain}
+        for n, v in zip(self.names, theta):
+            if n.startswith('log_'):
+                out[f'{prefix}.{n[4:]}'] = math.exp(v)
+            elif n == 'order_gap':
+                out[f'{prefix}.order2'] = float(theta[self.names.index('order1')] + v)
+            else:
+                out[f'{prefix}.{n}'] = float(v)
+        if self.fixed_delay is not None:
+            out[f'{prefix}.delay'] = self.fixed_delay
+        return out
+
+
+class SampleRows:
+    """
+    The measured samples a problem fits: per row its segment, its time after the segment's
+    start (s), its value (a deviation from the segment's reference) and its weight.
+
+    The model is evaluated on a uniform grid of step :math:`h` per segment (its samples at
+    :math:`(i + 1) h`, and 0 at the start, where the segment rests); a row takes it linearly
+    interpolated at its own time, so jittered stamps are fitted where they are.
+    """
+
+    def __init__(self, segment, time, value, weight) -> None:
+        self.segment = np.asarray(segment, dtype=int)
+        self.time = np.asarray(time, dtype=float)
+        self.value = np.asarray(value, dtype=float)
+        self.weight = np.asarray(weight, dtype=float)
+
+    def __len__(self) -> int:
+        return len(self.value)
+
+    def gather(self, h: float, grid: int):
+        """Flat indices into the (segments, grid + 1) zero-prefixed grid and weights of the interpolation."""
+        g = self.time / h                    # grid position: 0 at the start (value 0), i + 1 at z[i]
+        j = np.floor(g + 1e-9).astype(int)
+        frac = np.clip(g - j, 0.0, 1.0)
+        frac[frac < 1e-9] = 0.0
+        inside = j + (frac > 0) <= grid
+        j = np.clip(j, 0, grid)
+        j1 = np.clip(j + 1, 0, grid)
+        base = self.segment * (grid + 1)
+        return base + j, base + j1, frac, inside
+
+    def subset(self, keep: np.ndarray) -> 'SampleRows':
+        return SampleRows(self.segment[keep], self.time[keep], self.value[keep], self.weight[keep])
+
+
+class OutputProblem:
+    r"""
+    Weighted least-squares problem of one output with two paths (eqs. 32-34) on its samples.
+
+    The data hold one or more segments (the relay window from the steady span before it, or
+    the record from its initial rest); each starts at rest and they share the model.  Every
+    measured sample is a row: the model's response at that instant (eq. 23 evaluated at the
+    sample instants, :meth:`PathStructure.operator_rows`), followed by optional static rows (one
+    per steady level: :math:`\bar y - y_{ref} = G(0)(\bar u - u_{ref})`).  Fitting samples, not
+    block averages of their interpolant, keeps the data as measured (a fractional response
+    between samples is far from linear: the interpolant's block averages were 1-2 % off for
+    orders near 0.5, measured) and keeps the fit causal: the model at a sample depends only on
+    inputs before it, so noise fed back by the loops does not bias it.
+
+    Each segment's output level is a free parameter: the model is
+    :math:`y_k = b_s + \sum_j K_j r_{j,k}` on segment :math:`s` (and on the static rows that refer
+    to it).  A level taken from the mean of a few rest samples carries their noise into every
+    deviation and every static equation, which biased the static gains under noise (measured on
+    Wood-Berry at 20 dB, common step: g21's gain error 9.6 -> 6.0 % with the rest level exact).
+    The levels are projected out with the gains (Frisch-Waugh-Lovell): every weighted vector is
+    replaced by its residual from the weighted level columns, :meth:`project`.
+    """
+
+    def __init__(self, rows: SampleRows, inputs_fine, h_fine, paths, static=None, levels=None) -> None:
+        # static: optional (du (r, 2), dy (r,), weights (r,), segment (r,)): r more rows, one per
+        # steady state, whose unit-gain responses are du (G(0) of a unit-gain path is 1)
+        segments, _, grid = inputs_fine.shape
+        self.rows = rows
+        self._i0, self._i1, self._frac, inside = rows.gather(h_fine, grid)
+        target = rows.value
+        weights = rows.weight * inside
+        groups = rows.segment.copy()
+        if static is not None:
+            du = np.atleast_2d(np.asarray(static[0], dtype=float))
+            dy = np.atleast_1d(np.asarray(static[1], dtype=float))
+            sw = np.atleast_1d(np.asarray(static[2], dtype=float))
+            seg = np.atleast_1d(np.asarray(static[3] if len(static) > 3 else np.zeros(len(dy)), dtype=int))
+            static = (du, dy, sw, seg)
+            target = np.append(target, dy)
+            weights = np.append(weights, sw)
+            groups = np.append(groups, seg)
+        if levels is None:
+            levels = np.ones(segments, bool)
+        levels = np.asarray(levels, bool)
+        groups = np.where(levels[np.clip(groups, 0, segments - 1)] & (groups >= 0), groups, -1)
+        self.static = static
+        self.levels = levels
+        self.groups = groups
+        self.target = np.asarray(target, dtype=float)      # (rows [+ static rows],)
+        self.weights = np.asarray(weights, dtype=float)    # zero outside the data
+        self.inputs = inputs_fine                          # (S, 2, grid)
+        self.h = h_fine
+        self.paths = paths                                 # two PathStructure
+        self.segments, self.m_fine = segments, grid
+        self.blocks = len(rows)
+        self.evaluations = 0
+        self._level_rows = []
+        for g in range(segments):
+            members = np.flatnonzero(groups == g)
+            d = self.weights[members]
+            norm = float(d @ d)
+            if norm > 0:
+                self._level_rows.append((members, d, norm))
+        self.wy = self.project(self.weights * self.target)
+
+    def project(self, a: np.ndarray) -> np.ndarray:
+        """Remove the weighted level columns from weighted vectors ``a`` (..., rows), in place."""
+        for members, d, norm in self._level_rows:
+            coef = a[..., members] @ d / norm
+            a[..., members] -= coef[..., None] * d
+        return a
+
+    def levels_of(self, residual: np.ndarray) -> np.ndarray:
+        """The level of each segment given the unprojected residual ``target - sum K r`` (NaN: none)."""
+        out = np.full(self.segments, np.nan)
+        for g in range(self.segments):
+            members = np.flatnonzero(self.groups == g)
+            d = self.weights[members]
+            if d @ d > 0:
+                out[g] = float((d * d) @ residual[members] / (d @ d))
+        return out
+
+    def level_column(self) -> np.ndarray:
+        """Indicator matrix (rows, segments) of the rows that share each segment's level."""
+        col = np.zeros((len(self.groups), self.segments))
+        inside = self.groups >= 0
+        col[np.flatnonzero(inside), self.groups[inside]] = 1.0
+        return col
+
+    def _rows(self, z: np.ndarray, j: int, derivative: bool = False) -> np.ndarray:
+        # (..., S, grid) samples at the grid's ends -> (..., rows [+ static rows]) criterion rows
+        lead = z.shape[:-2]
+        flat = np.concatenate([np.zeros(lead + (self.segments, 1)), z], axis=-1).reshape(lead + (-1,))
+        y = (1.0 - self._frac) * flat[..., self._i0] + self._frac * flat[..., self._i1]
+        if self.static is None:
+            return y
+        rows = len(self.static[1])
+        value = np.zeros(rows) if derivative else self.static[0][:, j]
+        return np.concatenate([y, np.broadcast_to(value, y.shape[:-1] + (rows,))], axis=-1)
+
+    def responses(self, j: int, theta: np.ndarray) -> np.ndarray:
+        """Unit-gain responses of path j at the rows, shape (p, rows [+ static rows]); rows that diverge are NaN."""
+        theta = np.atleast_2d(theta)
+        path = self.paths[j]
+        g = path.kernels(theta, self.m_fine, self.h)
+        bad = kernel_diverges(g)
+        z = causal_convolve(self.inputs[:, j], g[:, None, :], self.m_fine)
+        y = self._rows(z, j)
+        y[bad] = np.nan
+        self.evaluations += theta.shape[0]
+        return y
+
+    def responses_and_derivatives(self, j: int, theta: np.ndarray) -> tuple:
+        r"""
+        Unit-gain responses of path j at the rows and their exact parameter derivatives.
+
+        With :math:`g = N D^{-1}` and :math:`z = u * g`, every parameter (the delay too, which
+        lives in :math:`N`) gives :math:`\partial z = D^{-1} (u * \partial N - z * \partial D)`.
+        Returns ``y`` (p, rows) and ``dy`` (p, k, rows), NaN rows where the recursion diverges.
+        """
+        path = self.paths[j]
+        p = theta.shape[0]
+        mf = self.m_fine
+        n, d, dn, dd = path.operator_rows(theta, mf, self.h, derivatives=True)
+        inv_d = series_inverse(d)
+        g = causal_convolve(n, inv_d, mf)
+        bad = kernel_diverges(g)
+        u = self.inputs[:, j]                                               # (S, mf)
+        z = causal_convolve(u, g[:, None, :], mf)                           # (p, S, mf)
+        dz = causal_convolve(inv_d[:, None, None, :],
+                             causal_convolve(u, dn[:, :, None, :], mf)
+                             - causal_convolve(z[:, None], dd[:, :, None, :], mf), mf)   # (p, k, S, mf)
+        y, dy = z, dz
+        y = self._rows(y, j)
+        dy = self._rows(dy, j, derivative=True)
+        y[bad] = np.nan
+        self.evaluations += p
+        return y, dy
+
+    def weighted(self, r: np.ndarray) -> np.ndarray:
+        """Weighted responses with the levels projected out: the regressors of the gains."""
+        with np.errstate(over='ignore', invalid='ignore'):
+            return self.project(self.weights * r)
+
+    def gains(self, r1: np.ndarray, r2: np.ndarray) -> np.ndarray:
+        """Weighted least-squares gains for batches of response pairs, shape (p, 2)."""
+        with np.errstate(over='ignore', invalid='ignore'):
+            return self._gains(self.weighted(r1), self.weighted(r2))
+
+    def _gains(self, a1, a2):
+        g11 = np.sum(a1 * a1, -1)
+        g22 = np.sum(a2 * a2, -1)
+        g12 = np.sum(a1 * a2, -1)
+        b1 = np.sum(a1 * self.wy, -1)
+        b2 = np.sum(a2 * self.wy, -1)
+        det = g11 * g22 - g12 * g12
+        with np.errstate(divide='ignore', invalid='ignore'):
+            k1 = (g22 * b1 - g12 * b2) / det
+            k2 = (g11 * b2 - g12 * b1) / det
+        return np.stack([k1, k2], -1)
+
+    def pair_costs(self, r1: np.ndarray, r2: np.ndarray) -> np.ndarray:
+        """Projected cost of every pair (a, b) of path-1 and path-2 candidates, shape (n1, n2)."""
+        with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
+            return self._pair_costs(self.weighted(r1), self.weighted(r2))
+
+    def _pair_costs(self, a1, a2):
+        g11 = np.sum(a1 * a1, -1)[:, None]
+        g22 = np.sum(a2 * a2, -1)[None, :]
+        g12 = a1 @ a2.T
+        b1 = (a1 @ self.wy)[:, None]
+        b2 = (a2 @ self.wy)[None, :]
+        det = g11 * g22 - g12 * g12
+        with np.errstate(divide='ignore', invalid='ignore'):
+            explained = (g22 * b1 * b1 - 2 * g12 * b1 * b2 + g11 * b2 * b2) / det
+            cost = self.wy @ self.wy - explained
+        cost[~np.isfinite(cost) | (det <= 1e-12 * g11 * g22)] = np.inf
+        return cost
+
+    def coarsened(self, factor: int, free_levels: bool = True) -> 'OutputProblem':
+        """
+        The same problem on a grid ``factor`` times coarser (for the global phase).
+
+        The held inputs are averaged over ``factor`` grid steps and so are the samples (about what
+        a factor-times-coarser record would give); ``free_levels=False`` holds the segments'
+        levels at their references.
+        """
+        levels = self.levels if free_levels else np.zeros_like(self.levels)
+        if factor <= 1:
+            if free_levels:
+                return self
+            return OutputProblem(self.rows, self.inputs, self.h, self.paths, self.static, levels)
+        grid = -(-self.m_fine // factor) * factor
+        inputs = np.zeros((self.segments, 2, grid))
+        inputs[:, :, :self.m_fine] = self.inputs
+        inputs = inputs.reshape(self.segments, 2, -1, factor).mean(-1)
+        # Each coarse row is the mean of the samples in one coarse grid step, compared with the
+        # model at their mean instant (to second order the model's mean over them): averaged
+        # data for averaged inputs.  Samples taken one in `factor`
+        # would see a relay oscillation that the averaged inputs no longer carry (measured on
+        # the TRMS: the yaw fit then lost its basin).
+        h_coarse = self.h * factor
+        cells = np.floor(self.rows.time / h_coarse + 1e-9).astype(int)
+        key = self.rows.segment * (grid // factor + 1) + cells
+        used = self.rows.weight > 0
+        uniq, inverse = np.unique(key[used], return_inverse=True)
+        count = np.bincount(inverse)
+        value = np.bincount(inverse, self.rows.value[used]) / count
+        weight = np.bincount(inverse, self.rows.weight[used]) / count
+        time = np.bincount(inverse, self.rows.time[used]) / count
+        seg = uniq // (grid // factor + 1)
+        full = count >= max(1, factor // 2)
+        rows = SampleRows(seg[full], time[full], value[full], weight[full])
+        # Each coarse row stands for `factor` rows: scale the static rows alike.
+        static = None if self.static is None else (self.static[0], self.static[1],
+                                                   self.static[2] / math.sqrt(factor), self.static[3])
+        return OutputProblem(rows, inputs, self.h * factor, self.paths, static, levels)
+
+    def refined(self, factor: int) -> 'OutputProblem':
+        """The same problem on a grid ``factor`` times finer: the held inputs repeated, the same rows."""
+        inputs = np.repeat(self.inputs, factor, axis=-1)
+        return OutputProblem(self.rows, inputs, self.h / factor, self.paths, self.static, self.levels)
+
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n1 = self.paths[0].size
+        return x[..., :n1], x[..., n1:]
+
+    def residuals_of(self, r1: np.ndarray, r2: np.ndarray) -> np.ndarray:
+        """Weighted residuals of batches of response pairs after the gains and levels are projected out."""
+        a1, a2 = self.weighted(r1), self.weighted(r2)
+        with np.errstate(over='ignore', invalid='ignore'):
+            k = self._gains(a1, a2)
+            res = self.wy - k[:, :1] * a1 - k[:, 1:] * a2
+        res[~np.all(np.isfinite(res), -1)] = 1e6 * (np.abs(self.wy).max() + 1.0)
+        return res
+
+    def lower(self) -> np.ndarray:
+        return np.concatenate([p.lower for p in self.paths])
+
+    def upper(self) -> np.ndarray:
+        return np.concatenate([p.upper for p in self.paths])
+
+
+def criterion_weights(segment: np.ndarray, criterion: str) -> np.ndarray:
+    """Residual weights of eq. 34 (``iste``: k), ISE (1) or ITSE (sqrt k), k counting each segment's rows, 1 at its last."""
+    w = np.ones(len(segment))
+    if criterion == 'ise':
+        return w
+    for s in np.unique(segment):
+        members = np.flatnonzero(segment == s)
+        k = np.arange(1, len(members) + 1, dtype=float) / len(members)
+        w[members] = k if criterion == 'iste' else np.sqrt(k)
+    return w

@@ -1,0 +1,290 @@
+"""
+The global strategy and the local least-squares fit of one output (paper, fact 4 of the reference).
+
+A single deterministic start misses the global minimum (measured: 2 to 4 of 15 starts reach it
+on G1), so each output is fitted by:
+
+1. a scrambled Sobol sample of each path's nonlinear parameters, every pair of candidates
+   scored at once by its projected cost through Gram matrices (N x N pairs for 2N responses);
+2. batched Levenberg-Marquardt from the best distinct pairs (and any seeds) on a coarse grid;
+3. each path re-screened against the other's refined response (the weak cross path into an
+   output is found there);
+4. refinement at full resolution from the best coarse solutions and, unchanged, the seeds.
+
+Deterministic for a given seed.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+from scipy.stats import qmc
+
+from fracid_ros.core.errors import IdentificationError
+from fracid_ros.core.problem import OutputProblem
+
+
+def fd_steps(problem: OutputProblem) -> np.ndarray:
+    names = problem.paths[0].names + problem.paths[1].names
+    return np.array([problem.h * 1e-3 if n == 'delay' else 1e-6 for n in names])
+
+
+def batched_jacobian(fun: Callable, x: np.ndarray, steps: np.ndarray, lower, upper) -> tuple:
+    """Forward differences evaluated as one batch (step reversed at an upper bound)."""
+    n = len(x)
+    dx = np.where(x + steps > upper, -steps, steps)
+    xs = np.repeat(x[None, :], n + 1, axis=0)
+    xs[1:][np.arange(n), np.arange(n)] += dx
+    f = fun(xs)
+    return f[0], (f[1:] - f[0]).T / dx
+
+
+def _residuals_and_jacobian(problem: OutputProblem, x: np.ndarray) -> tuple:
+    r"""
+    Projected residuals at a batch of points and their variable-projection Jacobians.
+
+    With the weighted regressors :math:`A = Q W [r_1, r_2]` (:math:`Q` removes the segments'
+    levels, :meth:`OutputProblem.project`) and gains :math:`k = A^+ Q W y`, the residual is
+    :math:`\rho = P^\perp Q W y`, :math:`P^\perp = I - A A^+`, and Kaufman's
+    Jacobian is :math:`\partial\rho/\partial\theta_i = -P^\perp Q W (\partial r_j/\partial\theta_i) k_j`,
+    built from the exact response derivatives.
+    """
+    n1 = problem.paths[0].size
+    r1, d1 = problem.responses_and_derivatives(0, x[:, :n1])
+    r2, d2 = problem.responses_and_derivatives(1, x[:, n1:])
+    k = problem.gains(r1, r2)
+    res = problem.residuals_of(r1, r2)
+    with np.errstate(over='ignore', invalid='ignore'):
+        cols = -problem.weighted(np.concatenate([d1 * k[:, :1, None], d2 * k[:, 1:, None]], axis=1))  # (s, n, M)
+        a = np.stack([problem.weighted(r1), problem.weighted(r2)], axis=-1)                           # (s, M, 2)
+        gram = np.swapaxes(a, 1, 2) @ a
+        coef = np.linalg.solve(gram + 1e-300 * np.eye(2), np.swapaxes(a, 1, 2) @ np.swapaxes(cols, 1, 2))
+        jac = cols - np.swapaxes(a @ coef, 1, 2)
+    bad = ~np.all(np.isfinite(jac), axis=(1, 2))
+    jac[bad] = 0.0
+    return res, jac
+
+
+def _solve_batch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve a batch of small systems, falling back to least squares for singular ones."""
+    try:
+        return np.linalg.solve(a, b[:, :, None])[:, :, 0]
+    except np.linalg.LinAlgError:
+        return np.stack([np.linalg.lstsq(ak, bk, rcond=None)[0] for ak, bk in zip(a, b)])
+
+
+def batched_levenberg_marquardt(problem: OutputProblem, starts: np.ndarray, iterations: int,
+                                 tolerance: float = 1e-10, keep: int | None = None) -> tuple:
+    """
+    Run projected Levenberg-Marquardt from many starts at once.
+
+    Every iteration evaluates the Jacobians of all active starts as one batch and their trial
+    steps as another, so the per-call cost of the FFTs is shared.  Steps are clipped to the box;
+    Marquardt's diagonal scaling makes them independent of parameter units.  A start stops when
+    its accepted step no longer lowers the cost by a relative ``tolerance`` or moves any parameter
+    by more than ``tolerance`` of its range, when the residual is at rounding level, or when no
+    damping gives a descent (a local minimum, possibly on the box).  Starts far worse than the
+    best are dropped after a few iterations, and with ``keep`` only that many of the best go on
+    after ten: only the best one is used.
+
+    Returns
+    -------
+    x : ndarray (s, n)
+    cost : ndarray (s,)
+        Half the sum of squared weighted residuals.
+    converged : ndarray of bool (s,)
+
+    """
+    lower, upper = problem.lower(), problem.upper()
+    x = np.clip(starts, lower, upper)
+    s, n = x.shape
+    lam = np.full(s, 1e-2)
+    active = np.ones(s, bool)
+    converged = np.zeros(s, bool)
+    r, jac = _residuals_and_jacobian(problem, x)
+    cost = 0.5 * np.sum(r * r, -1)
+    floor = 1e-13 * 0.5 * float(problem.wy @ problem.wy)
+    span = upper - lower
+    window_cost = cost.copy()
+    for it in range(iterations):
+        done = active & (cost <= floor)
+        if it >= 2 * STALL_ITERATIONS and it % STALL_ITERATIONS == 0:
+            # A start that creeps down a flat valley by less than STALL_GAIN (relative) per
+            # STALL_ITERATIONS iterations is at its minimum to the precision that matters: the
+            # iterations left would lower the cost by well under 1 % (measured on the TRMS yaw:
+            # 0.2 % over the last 40 of 120) while the parameters slide along the valley, whose
+            # width the standard errors report.
+            done |= active & (window_cost - cost <= STALL_GAIN * window_cost)
+        if it % STALL_ITERATIONS == 0:
+            window_cost = cost.copy()
+        converged |= done
+        active &= ~done
+        if it >= 6:
+            hopeless = active & (cost > 100.0 * cost.min())
+            active &= ~hopeless
+        if keep is not None and it == 10:
+            active &= cost <= np.sort(cost)[min(keep, s) - 1]
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        xa, ja = x[idx], jac[idx]
+        jtj = ja @ ja.transpose(0, 2, 1)
+        jtr = ja @ r[idx][:, :, None]
+        diag = np.maximum(np.einsum('sii->si', jtj), 1e-30)
+        damped = jtj + lam[idx][:, None, None] * (diag[:, :, None] * np.eye(n))
+        step = _solve_batch(damped, jtr[:, :, 0])
+        # Parameters on a bound whose step points out of the box are held there and the step is
+        # solved again without them; clipping alone would bend the step and stall the start.
+        blocked = ((xa <= lower + 1e-12 * span) & (step > 0)) | ((xa >= upper - 1e-12 * span) & (step < 0))
+        if blocked.any():
+            free = ~blocked
+            reduced = damped * free[:, :, None] * free[:, None, :] + np.eye(n) * blocked[:, :, None]
+            step = _solve_batch(reduced, jtr[:, :, 0] * free) * free
+        # A trust radius of a tenth of the box per iteration keeps a Gauss-Newton step along a
+        # nearly flat direction from throwing a start into another basin.
+        reach = np.max(np.abs(step) / span, axis=-1, keepdims=True)
+        step = step * np.minimum(1.0, STEP_LIMIT / np.maximum(reach, 1e-300))
+        trial = np.clip(xa - step, lower, upper)
+        rt, jt = _residuals_and_jacobian(problem, trial)
+        ct = 0.5 * np.sum(rt * rt, -1)
+        better = ct < cost[idx]
+        gain = (cost[idx] - ct) / np.maximum(cost[idx], 1e-300)
+        moved = np.max(np.abs(trial - xa) / span, axis=-1)
+        for k, i in enumerate(idx):
+            if better[k]:
+                x[i], r[i], jac[i], cost[i] = trial[k], rt[k], jt[k], ct[k]
+                lam[i] = max(lam[i] / 3.0, 1e-9)
+                if gain[k] < tolerance or moved[k] < tolerance:
+                    active[i], converged[i] = False, True
+            else:
+                lam[i] *= 4.0
+                # A rejected step that no longer moves the parameters: nothing is left to gain.
+                if lam[i] > 1e8 or moved[k] < tolerance:
+                    active[i], converged[i] = False, True
+    # At the iteration limit, a start still creeping by under ten times STALL_GAIN per
+    # STALL_ITERATIONS has its minimum to well under 1 % of the cost; one still falling faster
+    # has not converged.
+    converged |= active & (window_cost - cost <= 10.0 * STALL_GAIN * window_cost)
+    return x, cost, converged
+
+
+COARSE_GRID = 256      # evaluation sub-blocks of the global phase
+STALL_ITERATIONS = 20  # local-fit iterations over which a relative cost decrease below
+STALL_GAIN = 1e-3      # STALL_GAIN counts as convergence
+TRANSIENT_BLOCKS = 4     # the transient segment's blocks, at most, per block of the relay window
+RESCREEN_STARTS = 4     # starts per path when one path is re-screened against the other
+FINE_ITERATIONS = 240    # Levenberg-Marquardt iterations at full resolution
+FINE_STARTS = 3          # best coarse solutions refined at full resolution
+COARSE_ITERATIONS = 15   # Levenberg-Marquardt iterations of the global phase
+STEP_LIMIT = 0.1       # largest Levenberg-Marquardt step, as a fraction of the search box
+
+
+def fit_output(problem: OutputProblem, options, label: str,
+                seeds: list | None = None, stage: Callable[[str, float], None] | None = None) -> dict:
+    """
+    Global screening and coarse refinement on a coarse grid, then refinement at full resolution.
+
+    1. A scrambled Sobol sample of ``options.candidates`` parameter vectors per path; every pair
+       is scored by its projected cost through Gram matrices (:meth:`OutputProblem.pair_costs`).
+    2. Batched Levenberg-Marquardt from the ``options.local_starts`` best distinct pairs (and the
+       ``seeds``), on a grid of at most :data:`COARSE_GRID` sub-blocks.
+    3. The three best coarse solutions refined on the full grid; the best is returned.
+
+    ``stage(name, fraction)`` is called as each phase starts (fraction of this fit done).
+    """
+    stage = stage or (lambda name, fraction: None)
+    stage('screening', 0.0)
+    factor = 1 << max(0, (-(-problem.m_fine // COARSE_GRID) - 1).bit_length())   # a power of two
+    # The global phase holds the segments' levels at their references (the rest's or the
+    # steady span's mean): freeing them there moved the TRMS yaw fit to another basin (relay-window
+    # fit 93 -> 82 %); the full-resolution refinement frees them.
+    coarse = problem.coarsened(factor, free_levels=False)
+    n_cand = options.candidates or 512
+    thetas, responses = [], []
+    for j, path in enumerate(coarse.paths):
+        sampler = qmc.Sobol(path.size, scramble=True, seed=options.seed + 7919 * j + 104729 * int(label[1:]))
+        theta = qmc.scale(sampler.random(n_cand), path.lower, path.upper)
+        r = np.concatenate([coarse.responses(j, chunk) for chunk in np.array_split(theta, max(1, n_cand // 128))])
+        thetas.append(theta)
+        responses.append(r)
+    ok = [np.all(np.isfinite(r), -1) for r in responses]
+    costs = np.full((n_cand, n_cand), np.inf)
+    costs[np.ix_(ok[0], ok[1])] = coarse.pair_costs(responses[0][ok[0]], responses[1][ok[1]])
+    starts, used1, used2 = list(seeds or []), set(), set()
+    # Only the best few hundred pairs can seed a start: partition instead of sorting n^2 costs.
+    flat_costs = costs.ravel()
+    top = min(flat_costs.size - 1, 64 * options.local_starts)
+    head = np.argpartition(flat_costs, top)[:top + 1]
+    for flat in head[np.argsort(flat_costs[head])]:
+        a, b = np.unravel_index(flat, costs.shape)
+        if not np.isfinite(costs[a, b]) or len(starts) >= options.local_starts + len(seeds or []):
+            break
+        # Distinct starts: each candidate of either path seeds at most one local fit.
+        if a in used1 or b in used2:
+            continue
+        used1.add(a)
+        used2.add(b)
+        starts.append(np.concatenate([thetas[0][a], thetas[1][b]]))
+    if not starts:
+        raise IdentificationError(f'{label}: no candidate model gives a finite response; '
+                                  f'check the bounds and the block width')
+    stage('coarse refinement', 0.3)
+    x, cost, _ = batched_levenberg_marquardt(coarse, np.array(starts), iterations=COARSE_ITERATIONS, tolerance=1e-6)
+    # Re-screen each path against the other's refined response: the weaker path into an output
+    # barely moves the pair costs of the first screening, so its basin is found here.
+    n1 = coarse.paths[0].size
+    for _round in range(2):
+        stage(f're-screening {_round + 1}', 0.45 + 0.15 * _round)
+        best = int(np.argmin(cost))
+        own = (x[best, :n1], x[best, n1:])
+        fresh = []
+        for j in (0, 1):
+            other = own[1 - j]
+            r_other = coarse.responses(1 - j, other[None])
+            if not np.all(np.isfinite(r_other)):
+                continue
+            pair = (coarse.pair_costs(responses[0][ok[0]], r_other)[:, 0] if j == 0
+                    else coarse.pair_costs(r_other, responses[1][ok[1]])[0])
+            cands = thetas[j][ok[j]][np.argsort(pair)[:RESCREEN_STARTS]]
+            others = np.repeat(other[None], len(cands), 0)
+            fresh.append(np.column_stack([cands, others]) if j == 0 else np.column_stack([others, cands]))
+        if not fresh:
+            break
+        xr, cr, _ = batched_levenberg_marquardt(coarse, np.vstack(fresh), iterations=COARSE_ITERATIONS, tolerance=1e-6)
+        if cr.min() >= cost.min() * (1 - 1e-6):
+            break
+        x, cost = np.vstack([x, xr]), np.concatenate([cost, cr])
+    # Full resolution from the best coarse solutions and, unchanged, from the seeds: the coarse
+    # grid can misplace fast dynamics (G2's g22 has tau = 0.1 s against coarse blocks of 0.125 s).
+    finals = [x[k] for k in np.argsort(cost)[:FINE_STARTS]] + list(seeds or [])
+    stage('fine refinement', 0.75)
+    x, cost, converged = batched_levenberg_marquardt(problem, np.array(finals), iterations=FINE_ITERATIONS,
+                                                      tolerance=1e-8, keep=2)
+    best = int(np.argmin(cost))
+    return {'x': x[best], 'cost': float(cost[best]), 'converged': bool(converged[best]),
+            'start_costs': np.sort(cost)}
+
+
+def double_pole_seeds(x: np.ndarray, paths: list, tau_box: tuple) -> list:
+    r"""
+    Embed a single-pole solution in the double-pole parameters, two ways per path.
+
+    :math:`\tau^l s^l + 1` is the double pole with :math:`\tau_1 = \tau`, :math:`l_1 = l` and a
+    second term :math:`(\tau_2 s)^{l_2}` as small as the box allows, or with the single pole as
+    the highest term and a small lower one; the four combinations of the two paths are returned.
+    """
+    n1 = paths[0].size
+    per_path = []
+    for j, theta in enumerate((x[:n1], x[n1:])):
+        log_tau, order = float(theta[0]), float(theta[1])
+        tail = [] if paths[j].fixed_delay is not None else [float(theta[2])]
+        # the small term a few times inside the box, not on its bound, so the fit can grow it
+        low = max(math.log(tau_box[0]) + 0.5, log_tau - 2.0)
+        gap = 0.5 * order if order > 0.6 else 0.3
+        per_path.append([
+            [log_tau, low, order, 1.0] + tail,                       # tau1 s^l1 leads
+            [low, log_tau, max(0.3, order - gap), gap] + tail,        # tau2 s^l2 leads
+        ])
+    return [np.array(a + b) for a in per_path[0] for b in per_path[1]]

@@ -1,0 +1,272 @@
+r"""
+What the data say about a fit: residual statistics, parameter covariance, frequency-domain bands.
+
+* **Covariance.**  The output-error estimate :math:`\hat\theta` of one output (both gains, both
+  paths' nonlinear parameters) has the sandwich covariance
+  :math:`C = B^{-1} S B^{-1}`, :math:`B = A^T A`, with :math:`A` the weighted Jacobian of the
+  model output (the segments' levels projected out) and :math:`S` the long-run covariance of
+  the scores :math:`A_k \rho_k` (Newey and West 1987, Bartlett weights over a bandwidth read
+  off the residuals' autocorrelation).  White measurement noise fed back through the loops
+  leaves the direct output-error estimate consistent (the model's output at a block depends on
+  inputs up to the block before it, and these on past noise only); the residuals are still
+  correlated from one block to the next (blocks average interpolated samples, rigs add coloured
+  noise), which the long-run covariance accounts for and the textbook :math:`\sigma^2 B^{-1}`
+  does not.  The method's own precision is added as a systematic error: every parameter change
+  whose effect on the fitted output stays within the evaluation grid's own error (estimated by
+  evaluating the model on a grid twice as coarse, :func:`discretisation_error`, and at least
+  :data:`RESIDUAL_FLOOR` of the signal, RMS over the rows) is as good as the fit,
+  :math:`C \mathrel{+}= n\,\epsilon^2 B^{-1}`.  On a noise-free
+  record the residual is discretisation, correlated from block to block and not averaged away;
+  without this a record that hardly determines a static gain (measured: a fractional lag of
+  order 0.5 whose creep the window does not see, 16 % off) was called certain to 1 %.
+* **Bands.**  Each element's frequency response :math:`G(j\omega; K, \theta)` is linearised in
+  its parameters, :math:`\mathrm{Cov}[\Re G, \Im G] = J C_{path} J^T`, and the 95 % band is the
+  disc of radius :math:`\sqrt{\chi^2_{2,0.95}\,\lambda_{max}}` around the model.
+* **Residual tests.**  Ljung-Box on the relay window; the fit against the record's own noise
+  floor (median absolute second difference of the samples).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.stats import chi2
+
+from fracid_ros.core.metrics import phase_crossover
+from fracid_ros.core.problem import OutputProblem
+from fracid_ros.core.solver import batched_jacobian
+from fracid_ros.core.solver import fd_steps
+
+WHITENESS_LAGS = 20
+EXACT_FIT_PERCENT = 99.99            # a fit this close leaves nothing for a richer structure
+RESIDUAL_FLOOR = 1e-4                # of the relay window's RMS deviation: the least systematic error assumed
+BAND_PROBABILITY = 0.95
+BAND_POINTS = 48                     # frequencies of a band in the result
+
+
+def ljung_box(residual: np.ndarray, first_lag: int) -> tuple[float, float]:
+    r"""
+    Ljung-Box statistic of a residual and its 99 % limit for white noise.
+
+    :math:`Q = N (N + 2) \sum_k \hat\rho_k^2 / (N - k)` over :data:`WHITENESS_LAGS` lags from
+    ``first_lag``.
+    """
+    e = residual - residual.mean()
+    n = len(e)
+    lags = np.arange(first_lag, first_lag + WHITENESS_LAGS)
+    lags = lags[lags < n // 2]
+    denom = float(e @ e)
+    if denom == 0 or lags.size == 0:
+        return 0.0, math.inf
+    rho = np.array([float(e[k:] @ e[:-k]) / denom for k in lags])
+    q = float(n * (n + 2) * np.sum(rho ** 2 / (n - lags)))
+    return q, float(chi2.ppf(0.99, lags.size))
+
+
+def autocorrelation(e: np.ndarray, lags: int) -> np.ndarray:
+    """Sample autocorrelation of ``e`` at lags 0..lags (by FFT)."""
+    e = e - e.mean()
+    n = len(e)
+    size = 1 << (2 * n - 1).bit_length()
+    f = np.fft.rfft(e, size)
+    acov = np.fft.irfft(f * np.conj(f), size)[:lags + 1]
+    return acov / acov[0] if acov[0] > 0 else np.zeros(lags + 1)
+
+
+def bandwidth(e: np.ndarray) -> tuple[int, float]:
+    """
+    Bartlett bandwidth for the long-run covariance, and the effective number of independent rows.
+
+    The bandwidth is twice the first lag at which the residual's autocorrelation falls below 0.1
+    (at least 1, at most a tenth of the rows); :math:`n_{eff} = n / (1 + 2 \\sum_l (1 - l/(L+1))
+    \\rho_l)`.
+    """
+    n = len(e)
+    top = max(1, n // 10)
+    acf = autocorrelation(e, top)
+    small = np.flatnonzero(np.abs(acf[1:]) < 0.1)
+    first = int(small[0]) + 1 if small.size else top
+    lags = int(min(top, max(1, 2 * first)))
+    weights = 1.0 - np.arange(1, lags + 1) / (lags + 1.0)
+    inflation = 1.0 + 2.0 * float(np.sum(weights * acf[1:lags + 1]))
+    return lags, float(n / min(max(inflation, 1.0), 50.0))
+
+
+def long_run_covariance(scores: np.ndarray, lags: int) -> np.ndarray:
+    """Newey-West estimate of :math:`\\sum_l \\mathrm{E}[s_k s_{k+l}^T]` from rows ``scores`` (n, p)."""
+    s = scores
+    out = s.T @ s
+    for lag in range(1, lags + 1):
+        w = 1.0 - lag / (lags + 1.0)
+        g = s[lag:].T @ s[:-lag]
+        out += w * (g + g.T)
+    return out
+
+
+def noise_floor(record_y: np.ndarray) -> np.ndarray:
+    """
+    Standard deviation of white measurement noise on the samples, per output, from the data alone.
+
+    The median absolute second difference: a smooth response contributes :math:`O(h^2)` to it,
+    white noise :math:`\\sqrt 6 \\sigma`.
+    """
+    d2 = np.diff(record_y, n=2, axis=0)
+    if len(d2) == 0:
+        return np.zeros(record_y.shape[1])
+    return np.median(np.abs(d2), axis=0) / (0.6745 * math.sqrt(6.0))
+
+
+def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, relay_rows: np.ndarray) -> dict:
+    """Gains, levels, fitted response, long-run covariance, conditioning and residual tests at the optimum."""
+    t1, t2 = problem.split(x)
+    r1 = problem.responses(0, t1)[0]
+    r2 = problem.responses(1, t2)[0]
+    k = problem.gains(r1[None], r2[None])[0]
+    raw = problem.target - k[0] * r1 - k[1] * r2
+    levels = problem.levels_of(raw)
+    level_rows = problem.level_column() @ np.nan_to_num(levels)
+    yhat = k[0] * r1 + k[1] * r2 + level_rows
+    w = problem.weights
+    mask = w > 0
+    resid_all = problem.target - yhat
+    resid = resid_all[mask]
+    # Jacobian of yhat in (K1, theta1, K2, theta2), the gains free parameters again.
+    steps = fd_steps(problem)
+    n1 = len(t1)
+
+    def yhat_batch(xs):
+        a1 = problem.responses(0, xs[:, :n1])
+        a2 = problem.responses(1, xs[:, n1:])
+        return k[0] * a1 + k[1] * a2
+
+    _, jac_theta = batched_jacobian(yhat_batch, x, steps, problem.lower(), problem.upper())
+    jac = np.column_stack([r1, jac_theta[:, :n1], r2, jac_theta[:, n1:]])
+    a = problem.project((w[:, None] * jac).T.copy()).T[mask]
+    rho = problem.project(w * resid_all)[mask]
+    relay_mask = mask[relay_rows]
+    relay_resid = resid_all[relay_rows][relay_mask]
+    lags, n_eff = bandwidth(relay_resid)
+    y_relay = problem.target[relay_rows][relay_mask]
+    rms_relay = float(np.sqrt(np.mean((y_relay - y_relay.mean()) ** 2))) if y_relay.size else 0.0
+    scale = np.maximum(np.linalg.norm(a, axis=0), 1e-300)
+    cond = float(np.linalg.cond(a / scale))
+    precision = discretisation_error(problem, x, k)
+    floor = max(RESIDUAL_FLOOR * rms_relay, precision)
+    try:
+        b_inv = np.linalg.inv(a.T @ a)
+        meat = long_run_covariance(a * rho[:, None], lags)
+        cov = b_inv @ meat @ b_inv + a.shape[0] * floor ** 2 * b_inv
+        if not np.all(np.isfinite(cov)):
+            raise np.linalg.LinAlgError
+        se = np.sqrt(np.clip(np.diag(cov), 0, None))
+    except np.linalg.LinAlgError:
+        cov = np.full((jac.shape[1], jac.shape[1]), np.inf)
+        se = np.full(jac.shape[1], np.inf)
+    # Separation of the two paths is a property of the relay excitation: judged on the relay
+    # window, centred (what separates the paths is how the two responses move there, not the
+    # levels the setpoint steps left them at).
+    wr1, wr2 = (w * r1)[relay_rows][relay_mask], (w * r2)[relay_rows][relay_mask]
+    wr1, wr2 = wr1 - wr1.mean(), wr2 - wr2.mean()
+    denom = np.linalg.norm(wr1) * np.linalg.norm(wr2)
+    path_corr = float(wr1 @ wr2 / denom) if denom > 0 else 1.0
+    se_k = (se[0], se[1 + n1])
+    gain_rel = tuple(float(s / abs(kk)) if kk != 0 else math.inf for s, kk in zip(se_k, k))
+    y_dev = problem.target[mask]
+    spread = np.linalg.norm(y_dev - y_dev.mean())
+    fit_percent = float(100.0 * (1.0 - np.linalg.norm(resid) / spread)) if spread > 0 else 0.0
+    relay_spread = np.linalg.norm(y_relay - y_relay.mean())
+    relay_fit = float(100.0 * (1.0 - np.linalg.norm(relay_resid) / relay_spread)) if relay_spread > 0 else 0.0
+    e_t = float(np.mean(relay_resid ** 2))                 # eq. 35 on the relay window
+    sse = float(resid @ resid)
+    cost = float(rho @ rho)
+    q, q_limit = ljung_box(relay_resid, first_lag=1)
+    names = [f'g{output_index + 1}1.gain'] + [f'g{output_index + 1}1.{n}' for n in problem.paths[0].names] \
+        + [f'g{output_index + 1}2.gain'] + [f'g{output_index + 1}2.{n}' for n in problem.paths[1].names]
+    return {
+        'gains': k, 'levels': levels, 'yhat': yhat, 'se': dict(zip(names, map(float, se))), 'cov': cov,
+        'cond': cond, 'path_corr': path_corr, 'gain_rel': gain_rel, 'fit_percent': fit_percent,
+        'relay_fit_percent': relay_fit, 'relay_rms': float(np.sqrt(np.mean(relay_resid ** 2))),
+        'relay_signal_rms': rms_relay, 'e_t': e_t, 'cost': cost, 'sse': sse, 'params': (t1, t2),
+        'jac_names': names, 'whiteness': (q, q_limit), 'n_eff': n_eff, 'bandwidth': lags,
+        'relay_cost': float(np.sum((w[relay_rows][relay_mask] * relay_resid) ** 2)),
+        'relay_rows_used': int(relay_mask.sum()), 'precision': floor,
+    }
+
+
+def discretisation_error(problem: OutputProblem, x: np.ndarray, gains: np.ndarray) -> float:
+    """
+    RMS error of the model's samples that the evaluation grid itself causes, estimated at ``x``.
+
+    The same model on a grid twice as fine (the held inputs exactly as before) differs from it by
+    about :math:`1 - 2^{-p}` of the grid's own error, with the scheme's order :math:`p` between 1
+    and 2 for fractional orders: the difference is the estimate.
+    """
+    t1, t2 = problem.split(x)
+    fine = problem.refined(2)
+    n = len(problem.rows)
+    here = gains[0] * problem.responses(0, t1)[0][:n] + gains[1] * problem.responses(1, t2)[0][:n]
+    finer = gains[0] * fine.responses(0, t1)[0][:n] + gains[1] * fine.responses(1, t2)[0][:n]
+    diff = (here - finer)[problem.weights[:n] > 0]
+    return float(np.sqrt(np.mean(diff ** 2))) if diff.size and np.all(np.isfinite(diff)) else 0.0
+
+
+def relay_cost_of(problem: OutputProblem, x: np.ndarray, gains: np.ndarray, relay_rows: np.ndarray) -> float:
+    """
+    The weighted squared residual over the relay rows of ``problem`` for given gains and parameters.
+
+    The levels are fitted (they are the problem's own), the gains are not: this is how a model
+    fitted to other data explains this problem's relay window.
+    """
+    t1, t2 = problem.split(x)
+    r1 = problem.responses(0, t1)[0]
+    r2 = problem.responses(1, t2)[0]
+    raw = problem.target - gains[0] * r1 - gains[1] * r2
+    levels = problem.levels_of(raw)
+    resid = raw - problem.level_column() @ np.nan_to_num(levels)
+    w = problem.weights[relay_rows]
+    return float(np.sum((w * resid[relay_rows]) ** 2))
+
+
+def band_frequencies(model, block_width: float, points: int = BAND_POINTS) -> tuple[np.ndarray, float]:
+    """
+    The frequencies a band covers, and the upper one w_c of the verdict.
+
+    w_c is the model's phase crossover (where a relay experiment excites it), else the frequency
+    where its gain has fallen to a tenth; never above half the Nyquist frequency of the blocks.
+    """
+    nyquist_half = 0.5 * math.pi / block_width
+    try:
+        wc = phase_crossover(model, w_max=10 * nyquist_half)
+    except ValueError:
+        w = np.logspace(-6, math.log10(nyquist_half), 2000)
+        mag = np.abs(model.frequency_response(w))
+        below = np.flatnonzero(mag <= 0.1 * abs(model.static_gain()))
+        wc = float(w[below[0]]) if below.size else nyquist_half
+    wc = min(wc, nyquist_half)
+    w = np.concatenate([[0.0], wc * np.logspace(-3, 0, points - 1)])
+    return w, wc
+
+
+def band_radius(path, gain: float, theta: np.ndarray, cov: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """95 % radius of the frequency response of one path at ``w`` from its (gain, theta) covariance."""
+    w = np.asarray(w, dtype=float)
+    if not np.all(np.isfinite(cov)):
+        return np.full(w.shape, np.inf)
+    base = path.model(1.0, theta).frequency_response(w)
+    cols = [base]                                            # d G / d K
+    for i, name in enumerate(path.names):
+        step = 1e-6 * max(1.0, abs(theta[i])) if name != 'delay' else 1e-6 * max(1e-3, abs(theta[i]) + 1e-3)
+        hi = np.array(theta, dtype=float)
+        hi[i] += step
+        if hi[i] > path.upper[i]:
+            hi[i] -= 2 * step
+            step = -step
+        cols.append(gain * (path.model(1.0, hi).frequency_response(w) - base) / step)
+    jac = np.stack(cols, axis=-1)                           # (nw, 1 + n)
+    re, im = jac.real, jac.imag
+    c_rr = np.einsum('wi,ij,wj->w', re, cov, re)
+    c_ii = np.einsum('wi,ij,wj->w', im, cov, im)
+    c_ri = np.einsum('wi,ij,wj->w', re, cov, im)
+    lam = 0.5 * (c_rr + c_ii) + np.sqrt(0.25 * (c_rr - c_ii) ** 2 + c_ri ** 2)
+    return np.sqrt(chi2.ppf(BAND_PROBABILITY, 2) * np.clip(lam, 0, None))
