@@ -417,6 +417,8 @@ def corpus_specs(count: int, seed: int) -> list:
 
 def score(spec: dict, columns: dict, info: dict, **options) -> dict:
     """Identify one record with the core defaults (plus ``options``) and score it against its truth."""
+    from fracid_ros.core.errors import IdentificationError
+    from fracid_ros.core.errors import InvalidRecordError
     from fracid_ros.core.identification import identify
     from fracid_ros.core.metrics import frequency_error
     from fracid_ros.core.metrics import static_gain_error
@@ -430,8 +432,13 @@ def score(spec: dict, columns: dict, info: dict, **options) -> dict:
     try:
         record = to_record(columns)
         result = identify(record, window=info['window'], **options)
-    except Exception as exc:         # noqa: BLE001 - a benchmark records every failure
-        out.update(status='error', error=f'{type(exc).__name__}: {exc}', elapsed=time.perf_counter() - began)
+    except (InvalidRecordError, IdentificationError) as exc:
+        # refused with a reason: what the product must do when the record allows no fit
+        out.update(status='refused', ok=False, error=f'{type(exc).__name__}: {exc}',
+                   elapsed=time.perf_counter() - began)
+        return out
+    except Exception as exc:         # noqa: BLE001 - a benchmark records every crash
+        out.update(status='crash', error=f'{type(exc).__name__}: {exc}', elapsed=time.perf_counter() - began)
         return out
     out['elapsed'] = time.perf_counter() - began
     out['ok'] = bool(result.ok)
@@ -455,12 +462,14 @@ def score(spec: dict, columns: dict, info: dict, **options) -> dict:
 
 def summarise(rows: list) -> dict:
     """The corpus figures of the robust-identification targets."""
-    done = [r for r in rows if r['status'] != 'error']
-    ok = [r for r in done if r['ok']]
-    clean = [r for r in done if r['noise'] is None and abs(r['input_correlation']) <= 0.9]
-    noisy20 = [r for r in done if r['noise'] == 20.0]
+    crashed = [r for r in rows if r['status'] == 'crash']
+    scored = [r for r in rows if 'e_f' in r]
+    ok = [r for r in scored if r['ok']]
+    clean = [r for r in scored if r['noise'] is None and abs(r['input_correlation']) <= 0.9]
+    noisy20 = [r for r in scored if r['noise'] == 20.0]
     out = {
-        'records': len(rows), 'errors': len(rows) - len(done), 'ok': len(ok), 'refused': len(done) - len(ok),
+        'records': len(rows), 'crashes': len(crashed), 'ok': len(ok),
+        'refused_with_model': len(scored) - len(ok), 'refused_without_model': len(rows) - len(scored) - len(crashed),
         'ok_worse_than_10': sum(1 for r in ok if r['worst_e_f'] > 10.0),
         'clean_separable': len(clean),
         'clean_within_1': sum(1 for r in clean if r['worst_e_f'] <= 1.0),
@@ -468,7 +477,7 @@ def summarise(rows: list) -> dict:
         'median_worst_20db': float(np.median([r['worst_e_f'] for r in noisy20])) if noisy20 else None,
         'records_20db': len(noisy20),
     }
-    banded = [(b['error'], b['radius']) for r in done if r['noise'] is not None and 'band' in r
+    banded = [(b['error'], b['radius']) for r in scored if r['noise'] is not None and 'band' in r
               for b in r['band'].values()]
     if banded:
         err, rad = np.array(banded).T

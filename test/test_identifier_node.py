@@ -225,8 +225,10 @@ def test_g1_dataset_gives_four_models_within_two_percent_that_summary_and_parame
     expected_names = {f'{g}.{k}' for g in ELEMENTS for k in (
         'num_coefficients', 'num_orders', 'den_coefficients', 'den_orders', 'delay')} | {
         'y1.cost', 'y2.cost', 'y1.e_t', 'y2.e_t', 'samples', 'sample_time', 'structure',
-        'warnings'}
+        'warnings', 'ok', 'reasons'} | {f'{g}.band_{k}' for g in ELEMENTS for k in ('frequencies', 'radius')}
     assert set(values) == expected_names
+    assert values['ok'] is True and values['reasons'] == []
+    assert len(values['g21.band_radius']) == len(values['g21.band_frequencies']) > 10
     types = {p.name: p.value.type for p in event.new_parameters}
     assert types['g11.den_coefficients'] == Parameter.Type.DOUBLE_ARRAY.value
     assert types['g11.delay'] == types['y1.e_t'] == types['sample_time'] == \
@@ -419,7 +421,8 @@ def test_malformed_datasets_are_dropped_and_the_node_keeps_working(graph, wait, 
 def test_settings_are_checked_at_construction_and_when_set(ros_context):
     for overrides, match in (
             ([Parameter('structure', value='fo3')], 'structure must be one of'),
-            ([Parameter('samples', value=3)], 'power of two'),
+            ([Parameter('samples', value=3)], 'must be an integer >= 16; got 3'),
+            ([Parameter('rest_before', value=[0.0, 1.0])], 'rest_before must be four finite numbers'),
             ([Parameter('candidates', value=100)], 'power of two'),
             ([Parameter('bounds.order', value=[1.0])], r'bounds.order must be \[low, high\]'),
             ([Parameter('bounds.delay', value=[2.0, 1.0])], 'low < high'),

@@ -51,6 +51,7 @@ import warnings
 from fracid_ros.core.errors import InvalidRecordError
 from fracid_ros.core.record import MIN_SAMPLES
 from fracid_ros.core.record import Record
+from fracid_ros.core.record import relay_pairing_shift
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 import numpy as np
@@ -768,7 +769,64 @@ def read_record(path: str | Path, namespace: str | None = None, *,
     if t_end is not None:
         keep = samples.t <= t_end + 1e-9 * max(1.0, abs(t_end))
         samples = samples.head(int(np.count_nonzero(keep)))
-    return record_from_samples(samples, t0, what=str(path))
+    return checked_record(samples, t0, what=str(path), clock=clock)
+
+
+#: Commands without a state or states without a command, as a fraction of the pairs, beyond
+#: which the two topics do not pair one to one (another rate, a lossy link): refused.
+PAIRING_LOSS_LIMIT = 0.05
+
+
+def checked_record(samples: Samples, t0: float, *, what: str, clock: str) -> Record:
+    """
+    The record of paired samples, after checking the pairing: counts, then the relay switches.
+
+    * Commands that found no state, or states that no command answered, beyond
+      :data:`PAIRING_LOSS_LIMIT` of the pairs: the topics do not pair one to one (a state topic
+      at another rate than the commands, or a pairing clock that puts commands before their
+      states): refused, with the counts.  Fewer: a ``UserWarning`` with the counts.
+    * The relay switches (:func:`fracid_ros.core.record.relay_pairing_shift`): when only a
+      pairing one state off explains them all, every command is moved to the state it answered
+      (a bag with log times only, whose commands were logged just before their states, pairs
+      each command with the state before), with a ``UserWarning`` that says so.
+    """
+    n = len(samples)
+    lost = max(samples.extra, samples.unanswered)
+    if n and lost > PAIRING_LOSS_LIMIT * n:
+        raise InvalidRecordError(
+            f'{what}: commands and states do not pair one to one: {samples.extra} command(s) found no state '
+            f'and {samples.unanswered} state(s) no command, against {n} pairs (pairing by {clock} time): the '
+            f'state and command topics run at different rates, or their order is lost'
+            + (' (log times only: commands logged before their states; record publish times)'
+               if clock == 'receive' else ''))
+    if lost:
+        warnings.warn(f'{what}: {samples.extra} command(s) found no state and {samples.unanswered} state(s) '
+                      f'no command ({n} pairs, pairing by {clock} time)', stacklevel=3)
+    try:
+        record = record_from_samples(samples, t0, what=what)
+    except InvalidRecordError as exc:
+        if lost:
+            raise InvalidRecordError(f'{exc} (the pairing left {samples.extra} command(s) without a state '
+                                     f'and {samples.unanswered} state(s) without a command)') from None
+        raise
+    check = relay_pairing_shift(record)
+    shift = check['shift']
+    if shift in (-1, 1) and n > 2:
+        # shift +1: row k holds the command that answered state k + 1 (commands logged early)
+        if shift == 1:
+            moved = Samples(samples.t[1:], samples.u[:-1], samples.y[1:], samples.unanswered, samples.extra,
+                            samples.pending)
+            how = 'each command sat beside the state before the one it answered (logged ahead of its state)'
+        else:
+            moved = Samples(samples.t[:-1], samples.u[1:], samples.y[:-1], samples.unanswered, samples.extra,
+                            samples.pending)
+            how = 'each command sat beside the state after the one it answered'
+        record = record_from_samples(moved, t0, what=what)
+        warnings.warn(
+            f'{what}: re-paired by one sample: {how}; the relay switches show it ({check["switches"]} switches, '
+            f'{100 * check["explained"][shift]:.0f} % explained so, {100 * check["explained"][0]:.0f} % as '
+            f'paired by {clock} time)', stacklevel=3)
+    return record
 
 
 def read_signals(path: str | Path, namespace: str | None = None, *,

@@ -117,16 +117,19 @@ SETTINGS = {
                     '(eq. 25), fo2 = double fractional pole (eq. 27), auto = the better of the two '
                     'by BIC, foptd = integer first order plus delay',
                     constraints='one of ' + ', '.join(STRUCTURES)),
-    'samples': _s(_INTEGER, 0, 'blocks M of the criterion, a power of two; 0 = one block per '
-                  'sample of the window (the core default)', 0, 1 << 20,
-                  constraints='0 or a power of two >= 2'),
+    'samples': _s(_INTEGER, 0, 'blocks M of the operational matrices over the window; 0 = one '
+                  'block per sample of the window (the core default)', 0, 1 << 20,
+                  constraints='0 or an integer >= 16'),
     'window': _s(_DOUBLE, 0.0, 'length of the fitted span after t0 [s]; 0 = to the end of the '
                  'dataset', 0.0, 1e9),
     'criterion': _s(_STRING, 'ise', 'residual weights: ise (1), iste (k, eq. 34) or itse '
                     '(sqrt k)', constraints='one of ' + ', '.join(CRITERIA)),
-    'transient': _s(_STRING, 'auto', 'also fit the setpoint transient at the start of the '
-                    'dataset: auto (when it starts at rest), on (required) or off',
-                    constraints='one of ' + ', '.join(TRANSIENTS)),
+    'transient': _s(_STRING, 'auto', 'auto: also fit the dataset from its rest (when it starts at '
+                    'rest) and compare with the relay window\'s own fit; on: only that; off: the relay '
+                    'window only', constraints='one of ' + ', '.join(TRANSIENTS)),
+    'rest_before': _s(_DOUBLE_ARRAY, None, 'u1, u2, y1, y2 at which the process rested before the '
+                      'dataset\'s first sample (a record that starts at the setpoint step); empty = '
+                      'found in the record, or none', constraints='four finite numbers, or empty'),
     'bounds.order': _s(_DOUBLE_ARRAY, None, 'search bounds of the fractional orders '
                        '(default [0.3, 1.6])', constraints=_BOUNDS_RULE),
     'bounds.delay': _s(_DOUBLE_ARRAY, None, 'search bounds of the delays [s] (default '
@@ -183,6 +186,7 @@ def options_from_parameters(values):
         return IdentificationOptions(
             structure=v['structure'], samples=v['samples'] or None, window=v['window'] or None,
             criterion=v['criterion'], transient=v['transient'], bounds=Bounds(**bounds),
+            rest_before=tuple(v['rest_before']) if v['rest_before'] is not None and len(v['rest_before']) else None,
             candidates=v['candidates'] or None, local_starts=v['local_starts'], seed=v['seed'])
     except TypeError as exc:
         raise ValueError(str(exc)) from None

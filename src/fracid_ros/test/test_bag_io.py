@@ -224,8 +224,10 @@ def test_a_bag_with_publish_times_pairs_by_them_and_keeps_the_receive_time_as_lo
     assert stored == sorted((t, logged, published) for t, _, logged, published, _ in messages)
     for path in (bag, bag / 'run.mcap'):
         np.testing.assert_array_equal(bag_io.read_record(path).as_array(), expected(range(30), 5.0))
-    # By receive time the three early commands cost three samples: the record has gaps.
-    with pytest.raises(InvalidRecordError, match='time steps are not equally spaced'):
+    # By receive time the three early commands find no state (and three states no command):
+    # the pairing is refused with the counts, and the reason.
+    with pytest.raises(InvalidRecordError, match=r'3 command\(s\) found no state and 3 state\(s\) no command.*'
+                                                 r'log times only: commands logged before their states'):
         bag_io.read_record(bag, pairing_clock='receive')
     with pytest.raises(ValueError, match='pairing clock must be one of'):
         bag_io.read_record(bag, pairing_clock='wall')

@@ -63,7 +63,6 @@ from fracid_ros.core.statistics import band_radius
 from fracid_ros.core.statistics import EXACT_FIT_PERCENT
 from fracid_ros.core.statistics import noise_floor
 from fracid_ros.core.statistics import output_statistics
-from fracid_ros.core.statistics import relay_cost_of
 
 __all__ = ['Bounds', 'ELEMENTS', 'IdentificationOptions', 'IdentificationResult', 'OutputFit', 'identify']
 
@@ -340,7 +339,7 @@ def _output_problem(data: Problem, i: int, structure: str, options: Identificati
         du, dy, count, segment = data.static
         # the weight of `count` samples at the criterion's full weight (1 at a segment's end)
         static = (du, dy[:, i], np.sqrt(count), segment)
-    return OutputProblem(rows, data.inputs_fine, data.h_fine, paths, static, data.levels)
+    return OutputProblem(rows, data.inputs_fine, data.h_fine, paths, static, data.levels, data.steps)
 
 
 def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by_structure: dict, stage_for):
@@ -379,17 +378,20 @@ def _best(candidates: dict) -> _Candidate:
     return min(candidates.values(), key=lambda c: c.bic)
 
 
-def _agreement(record_fit: _Candidate, window_fit: _Candidate, i, options, tau_box, delay_box) -> dict:
+def _agreement(record_fit: _Candidate, window_fit: _Candidate) -> dict:
     """
-    How the record fit's model explains the relay window, against the window fit's own.
+    How well the record fit explains the relay window, against the window fit's own.
 
-    Under a model that holds for the whole record, the window's cost at the record's parameters
-    exceeds its own minimum by about :math:`\\sigma^2 \\chi^2_p`: the test allows the 99.9 %
-    quantile of that for the window's effective number of independent rows.
+    Both residuals are taken over the same samples (the relay window's), each in its own fit.
+    Under a model that holds for the whole record, the record fit's residual there exceeds the
+    window fit's (which has the window to itself) by about :math:`\sigma^2 \chi^2_p`: the test
+    allows the 99.9 % quantile of that for the window's effective number of independent rows, and
+    a floor of :data:`AGREEMENT_FLOOR` of the signal (RMS).  The record fit is not evaluated on
+    the window fit's data: where the process had not quite settled before the window, that data
+    is the less exact of the two, and the true model would look worse there than the window's
+    own fit.
     """
-    window_data = window_fit.data
-    problem = _output_problem(window_data, i, record_fit.structure, options, tau_box, delay_box)
-    cost_record = relay_cost_of(problem, record_fit.fit['x'], record_fit.stats['gains'], window_data.relay_rows)
+    cost_record = record_fit.stats['relay_cost']
     cost_window = window_fit.stats['relay_cost']
     n_rows = max(1, window_fit.stats['relay_rows_used'])
     p = 2 + sum(path.size for path in window_fit.problem.paths)
@@ -399,15 +401,8 @@ def _agreement(record_fit: _Candidate, window_fit: _Candidate, i, options, tau_b
     ratio = cost_record / cost_window if cost_window > 0 else math.inf
     return {'agree': bool(cost_record <= allowed + floor), 'cost_ratio': float(ratio),
             'allowed_ratio': float((allowed + floor) / cost_window) if cost_window > 0 else math.inf,
-            'record_relay_fit_percent': _relay_fit(cost_record, window_fit),
+            'record_relay_fit_percent': float(record_fit.stats['relay_fit_percent']),
             'window_relay_fit_percent': float(window_fit.stats['relay_fit_percent'])}
-
-
-def _relay_fit(cost: float, window_fit: _Candidate) -> float:
-    n = max(1, window_fit.stats['relay_rows_used'])
-    rms = math.sqrt(cost / n)
-    signal = window_fit.stats['relay_signal_rms']
-    return float(100.0 * (1.0 - rms / signal)) if signal > 0 else 0.0
 
 
 def _choose(fitted: dict, i: int, options, tau_box, delay_box) -> tuple[_Candidate, dict, list]:
@@ -418,7 +413,7 @@ def _choose(fitted: dict, i: int, options, tau_box, delay_box) -> tuple[_Candida
     strategy = {'fits': [k for k in ('window', 'record') if k in fitted]}
     if window is not None and whole is not None:
         w_best, r_best = _best(window), _best(whole)
-        check = _agreement(r_best, w_best, i, options, tau_box, delay_box)
+        check = _agreement(r_best, w_best)
         strategy['agreement'] = check
         if check['agree']:
             strategy['chosen'] = 'record'
@@ -446,7 +441,9 @@ def _band(candidate: _Candidate, j: int, block_width: float):
     stats = candidate.stats
     path = candidate.problem.paths[j]
     n1 = candidate.problem.paths[0].size
-    index = [0] + list(range(1, 1 + n1)) if j == 0 else [1 + n1] + list(range(2 + n1, 2 + n1 + path.size))
+    q = stats['columns']
+    first = 0 if j == 0 else 1 + n1 + (q - 1)
+    index = list(range(first, first + 1 + path.size))
     cov = stats['cov'][np.ix_(index, index)]
     gain = float(stats['gains'][j])
     theta = stats['params'][j]

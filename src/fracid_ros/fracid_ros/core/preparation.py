@@ -65,6 +65,7 @@ class Segment:
     u_ref: np.ndarray            # (2,)
     y_ref: np.ndarray            # (2,)
     free_level: bool = True      # the output level is fitted (False: the user gave it)
+    free_input: bool = False     # the input level before the segment is fitted too
 
 
 @dataclass(frozen=True)
@@ -85,6 +86,10 @@ class Problem:
     @property
     def levels(self) -> np.ndarray:
         return np.array([seg.free_level for seg in self.segments])
+
+    @property
+    def steps(self) -> np.ndarray:
+        return np.array([seg.free_input for seg in self.segments])
 
     @property
     def relay_rows(self) -> np.ndarray:
@@ -124,7 +129,8 @@ class Prepared:
 
 
 def _segment(record: Record, kind: str, start: float, length: float, grid: int, h_fine: float,
-             u_ref: np.ndarray, y_ref: np.ndarray, window: tuple, free_level: bool = True) -> Segment:
+             u_ref: np.ndarray, y_ref: np.ndarray, window: tuple, free_level: bool = True,
+             free_input: bool = False) -> Segment:
     t = record.t
     ts = record.sample_time
     inputs_fine = zoh_block_averages(t, record.u - u_ref, start, h_fine, grid).T
@@ -132,7 +138,7 @@ def _segment(record: Record, kind: str, start: float, length: float, grid: int, 
     times = np.maximum(t[inside] - start, 0.0)
     in_window = (t[inside] >= window[0] - 1e-9 * ts) & (t[inside] < window[0] + window[1] - 1e-9 * ts)
     return Segment(kind, start, length, inputs_fine, times, record.y[inside] - y_ref, in_window, u_ref, y_ref,
-                   free_level)
+                   free_level, free_input)
 
 
 def noise_scale(values: np.ndarray) -> np.ndarray:
@@ -359,8 +365,12 @@ def prepare(record: Record, options) -> Prepared:
         offset = int(round(pre_span / h))
         seg_start = start - offset * h
         m = offset + m_window
+        # The input level before the window's segment is free: the loops' inputs fluctuate with
+        # the noise they feed back (their mean over the span is uncertain), and a process that
+        # has not quite settled (a fractional lag creeps for long) keeps answering inputs from
+        # before the span; a step of the input level at the segment's start stands for both.
         window_seg = _segment(record, 'window', seg_start, offset * h + length, m * ratio, h / ratio, u_ss, y_ss,
-                              (start, length))
+                              (start, length), free_input=True)
         levels = [s for s in steady_spans(record, float(t[0]), seg_start - 1e-9 * ts, skip_initial=False)]
         static = static_rows(record, levels, u_ss, y_ss, segment=0)
         problems['window'] = Problem('window', h, ratio, m * ratio, (window_seg,), static)
@@ -369,6 +379,7 @@ def prepare(record: Record, options) -> Prepared:
     if options.transient != 'off':
         rest_before = getattr(options, 'rest_before', None)
         free = True
+        free_input = False
         if rest_before is not None:
             record = with_rest_before(record, rest_before, max(REST_MIN_SAMPLES, int(math.ceil(h / ts)) + 1))
             rest = int(np.count_nonzero(record.t < t[0] - 0.5 * ts))
@@ -383,10 +394,13 @@ def prepare(record: Record, options) -> Prepared:
                 notes.append(why_not)
             if rest:
                 u_rest, y_rest = record.u[:rest].mean(axis=0), record.y[:rest].mean(axis=0)
+                # inputs that move at rest (noise fed back by the loops): their mean over the rest
+                # is uncertain, so the input level before the record is fitted too
+                free_input = bool(np.any(np.ptp(record.u[:rest], axis=0) > 1e-9 * (1.0 + np.abs(u_rest))))
         first = float(record.t[0])
         if rest:
             problem = _record_problem(record, options, start, length, m_window, h, ratio, first, u_rest, y_rest,
-                                      free, problems.get('window'), u_ss, y_ss, pre_span)
+                                      free, problems.get('window'), u_ss, y_ss, pre_span, free_input)
             if problem is not None:
                 problems['record'] = problem
         elif options.transient == 'on':
@@ -420,7 +434,7 @@ def with_rest_before(record: Record, rest_before, count: int) -> Record:
 
 
 def _record_problem(record, options, start, length, m_window, h, ratio, first, u_rest, y_rest, free,
-                    window_problem, u_ss, y_ss, pre_span):
+                    window_problem, u_ss, y_ss, pre_span, free_input=False):
     """The record from its rest through the window: one segment, or the transient as a second."""
     t = record.t
     ts = record.sample_time
@@ -432,7 +446,7 @@ def _record_problem(record, options, start, length, m_window, h, ratio, first, u
     spans = steady_spans(record, float(t[0]), start)
     if m <= max(TRANSIENT_BLOCKS * m_window, RECORD_BLOCKS) or window_problem is None:
         seg = _segment(record, 'record', seg_start, start + length - seg_start, m * ratio, h / ratio, u_rest, y_rest,
-                       window, free)
+                       window, free, free_input)
         static = static_rows(record, spans, u_rest, y_rest, segment=0)
         return Problem('record', h, ratio, m * ratio, (seg,), static)
     # Too long for one segment: the transient from the rest until the inputs have settled is a
@@ -445,8 +459,10 @@ def _record_problem(record, options, start, length, m_window, h, ratio, first, u
     grid = max(window_problem.grid, m_tr * ratio)
     t_len = min(start - seg_start, m_tr * h)
     wseg = window_problem.segments[0]
-    window_seg = _segment(record, 'window', wseg.start, wseg.length, grid, h / ratio, u_ss, y_ss, window)
-    transient = _segment(record, 'transient', seg_start, t_len, grid, h / ratio, u_rest, y_rest, window, free)
+    window_seg = _segment(record, 'window', wseg.start, wseg.length, grid, h / ratio, u_ss, y_ss, window,
+                          free_input=True)
+    transient = _segment(record, 'transient', seg_start, t_len, grid, h / ratio, u_rest, y_rest, window, free,
+                         free_input)
     steady = [(lo, hi) for lo, hi in spans if lo >= seg_start + t_len]
     if not steady:
         # what is left before the window is steady: its mean is one static equation per output

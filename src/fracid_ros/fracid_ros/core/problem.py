@@ -253,7 +253,8 @@ class OutputProblem:
     replaced by its residual from the weighted level columns, :meth:`project`.
     """
 
-    def __init__(self, rows: SampleRows, inputs_fine, h_fine, paths, static=None, levels=None) -> None:
+    def __init__(self, rows: SampleRows, inputs_fine, h_fine, paths, static=None, levels=None,
+                 steps=None) -> None:
         # static: optional (du (r, 2), dy (r,), weights (r,), segment (r,)): r more rows, one per
         # steady state, whose unit-gain responses are du (G(0) of a unit-gain path is 1)
         segments, _, grid = inputs_fine.shape
@@ -277,6 +278,8 @@ class OutputProblem:
         groups = np.where(levels[np.clip(groups, 0, segments - 1)] & (groups >= 0), groups, -1)
         self.static = static
         self.levels = levels
+        self.steps = np.zeros(segments, bool) if steps is None else np.asarray(steps, bool)
+        self._step_segments = np.flatnonzero(self.steps)
         self.groups = groups
         self.target = np.asarray(target, dtype=float)      # (rows [+ static rows],)
         self.weights = np.asarray(weights, dtype=float)    # zero outside the data
@@ -330,25 +333,72 @@ class OutputProblem:
         value = np.zeros(rows) if derivative else self.static[0][:, j]
         return np.concatenate([y, np.broadcast_to(value, y.shape[:-1] + (rows,))], axis=-1)
 
+    def _step_rows(self, cumulative: np.ndarray, derivative: bool = False) -> np.ndarray:
+        """
+        Rows of the step columns: a path's response to a unit step of its input at the start of
+        each segment with a free input level, zero elsewhere; 1 on that segment's static rows.
+
+        ``cumulative`` (..., grid) is the path's step response on the grid (the cumulative sum of
+        its pulse response); returns (..., n_steps, rows [+ static rows]).
+        """
+        lead = cumulative.shape[:-1]
+        q = len(self._step_segments)
+        z = np.zeros(lead + (q, self.segments, self.m_fine))
+        for k, seg in enumerate(self._step_segments):
+            z[..., k, seg, :] = cumulative
+        lead2 = lead + (q,)
+        flat = np.concatenate([np.zeros(lead2 + (self.segments, 1)), z], axis=-1).reshape(lead2 + (-1,))
+        y = (1.0 - self._frac) * flat[..., self._i0] + self._frac * flat[..., self._i1]
+        if self.static is None:
+            return y
+        seg = self.static[3]
+        value = np.zeros((q, len(seg)))
+        if not derivative:
+            for k, s in enumerate(self._step_segments):
+                value[k] = (seg == s).astype(float)
+        return np.concatenate([y, np.broadcast_to(value, y.shape[:-1] + (len(seg),))], axis=-1)
+
+    @property
+    def columns_per_path(self) -> int:
+        """Linear columns of each path: its gain, then one input-level correction per segment that has one."""
+        return 1 + len(self._step_segments)
+
     def responses(self, j: int, theta: np.ndarray) -> np.ndarray:
         """Unit-gain responses of path j at the rows, shape (p, rows [+ static rows]); rows that diverge are NaN."""
+        return self.columns(j, theta, steps=False)[:, 0]
+
+    def columns(self, j: int, theta: np.ndarray, steps: bool = True) -> np.ndarray:
+        """
+        The linear columns of path j at the rows, shape (p, c, rows [+ static rows]).
+
+        Column 0 is the unit-gain response to the record's input; the others (``steps``) are the
+        unit-gain responses to a unit step at the start of each segment whose input level is free.
+        """
         theta = np.atleast_2d(theta)
         path = self.paths[j]
         g = path.kernels(theta, self.m_fine, self.h)
         bad = kernel_diverges(g)
         z = causal_convolve(self.inputs[:, j], g[:, None, :], self.m_fine)
-        y = self._rows(z, j)
+        y = self._rows(z, j)[:, None]
+        if steps and len(self._step_segments):
+            y = np.concatenate([y, self._step_rows(np.cumsum(g, axis=-1))], axis=1)
         y[bad] = np.nan
         self.evaluations += theta.shape[0]
         return y
 
     def responses_and_derivatives(self, j: int, theta: np.ndarray) -> tuple:
-        r"""
-        Unit-gain responses of path j at the rows and their exact parameter derivatives.
+        """Column 0 of :meth:`columns_and_derivatives`: the gain regressor and its derivatives."""
+        y, dy = self.columns_and_derivatives(j, theta, steps=False)
+        return y[:, 0], dy[:, 0]
 
-        With :math:`g = N D^{-1}` and :math:`z = u * g`, every parameter (the delay too, which
-        lives in :math:`N`) gives :math:`\partial z = D^{-1} (u * \partial N - z * \partial D)`.
-        Returns ``y`` (p, rows) and ``dy`` (p, k, rows), NaN rows where the recursion diverges.
+    def columns_and_derivatives(self, j: int, theta: np.ndarray, steps: bool = True) -> tuple:
+        r"""
+        The linear columns of path j at the rows and their exact parameter derivatives.
+
+        With the pulse response :math:`g = N D^{-1}`, every parameter (the delay too, which lives
+        in :math:`N`) gives :math:`\partial g = D^{-1} (\partial N - g * \partial D)`, and a column
+        driven by :math:`u` moves by :math:`u * \partial g`.  Returns ``y`` (p, c, rows) and ``dy``
+        (p, c, k, rows), NaN where the recursion diverges.
         """
         path = self.paths[j]
         p = theta.shape[0]
@@ -357,17 +407,42 @@ class OutputProblem:
         inv_d = series_inverse(d)
         g = causal_convolve(n, inv_d, mf)
         bad = kernel_diverges(g)
+        dg = causal_convolve(inv_d[:, None, :], dn - causal_convolve(g[:, None, :], dd, mf), mf)   # (p, k, mf)
         u = self.inputs[:, j]                                               # (S, mf)
         z = causal_convolve(u, g[:, None, :], mf)                           # (p, S, mf)
-        dz = causal_convolve(inv_d[:, None, None, :],
-                             causal_convolve(u, dn[:, :, None, :], mf)
-                             - causal_convolve(z[:, None], dd[:, :, None, :], mf), mf)   # (p, k, S, mf)
-        y, dy = z, dz
-        y = self._rows(y, j)
-        dy = self._rows(dy, j, derivative=True)
+        dz = causal_convolve(u, dg[:, :, None, :], mf)                      # (p, k, S, mf)
+        y = self._rows(z, j)[:, None]
+        dy = self._rows(dz, j, derivative=True)[:, None]
+        if steps and len(self._step_segments):
+            y = np.concatenate([y, self._step_rows(np.cumsum(g, axis=-1))], axis=1)
+            ds = self._step_rows(np.cumsum(dg, axis=-1), derivative=True)   # (p, k, q, rows)
+            dy = np.concatenate([dy, np.swapaxes(ds, 1, 2)], axis=1)
         y[bad] = np.nan
         self.evaluations += p
         return y, dy
+
+    def linear_fit(self, weighted_columns: np.ndarray) -> tuple:
+        """
+        Least-squares coefficients of batches of weighted, level-projected columns (p, C, rows).
+
+        Returns ``(coefficients (p, C), weighted residuals (p, rows))``; a batch entry whose
+        columns are not finite gets a huge residual.
+        """
+        a = weighted_columns
+        with np.errstate(over='ignore', invalid='ignore'):
+            gram = a @ np.swapaxes(a, 1, 2)
+            rhs = a @ self.wy
+            scale = np.maximum(np.einsum('pii->pi', gram), 1e-300)
+            reg = 1e-13 * scale[:, :, None] * np.eye(a.shape[1])
+            finite = np.all(np.isfinite(gram), axis=(1, 2)) & np.all(np.isfinite(rhs), axis=1)
+            coef = np.zeros(rhs.shape)
+            if finite.any():
+                coef[finite] = np.linalg.solve(gram[finite] + reg[finite], rhs[finite][:, :, None])[:, :, 0]
+            res = self.wy - np.einsum('pc,pcr->pr', coef, a)
+        bad = ~finite | ~np.all(np.isfinite(res), -1)
+        res[bad] = 1e6 * (np.abs(self.wy).max() + 1.0)
+        coef[bad] = np.nan
+        return coef, res
 
     def weighted(self, r: np.ndarray) -> np.ndarray:
         """Weighted responses with the levels projected out: the regressors of the gains."""
@@ -415,13 +490,13 @@ class OutputProblem:
 
         The held inputs are averaged over ``factor`` grid steps and so are the samples (about what
         a factor-times-coarser record would give); ``free_levels=False`` holds the segments'
-        levels at their references.
+        levels (and input levels) at their references.
         """
         levels = self.levels if free_levels else np.zeros_like(self.levels)
         if factor <= 1:
             if free_levels:
                 return self
-            return OutputProblem(self.rows, self.inputs, self.h, self.paths, self.static, levels)
+            return OutputProblem(self.rows, self.inputs, self.h, self.paths, self.static, levels)   # no steps
         grid = -(-self.m_fine // factor) * factor
         inputs = np.zeros((self.segments, 2, grid))
         inputs[:, :, :self.m_fine] = self.inputs
@@ -446,12 +521,13 @@ class OutputProblem:
         # Each coarse row stands for `factor` rows: scale the static rows alike.
         static = None if self.static is None else (self.static[0], self.static[1],
                                                    self.static[2] / math.sqrt(factor), self.static[3])
-        return OutputProblem(rows, inputs, self.h * factor, self.paths, static, levels)
+        steps = self.steps if free_levels else None
+        return OutputProblem(rows, inputs, self.h * factor, self.paths, static, levels, steps)
 
     def refined(self, factor: int) -> 'OutputProblem':
         """The same problem on a grid ``factor`` times finer: the held inputs repeated, the same rows."""
         inputs = np.repeat(self.inputs, factor, axis=-1)
-        return OutputProblem(self.rows, inputs, self.h / factor, self.paths, self.static, self.levels)
+        return OutputProblem(self.rows, inputs, self.h / factor, self.paths, self.static, self.levels, self.steps)
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n1 = self.paths[0].size

@@ -223,6 +223,68 @@ def read_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
     return data[:, :5], (data[:, 5] if 'relay' in header else None)
 
 
+def relay_pairing_shift(record: Record, shifts=(-1, 0, 1)) -> dict:
+    r"""
+    Tell from the relay switches whether each command sits beside the state it answered.
+
+    A relay switches on the sample at which its loop's output crosses a fixed threshold (the
+    setpoint, less or more the hysteresis): in a record whose row k holds the command that
+    answered the state of row k, the output at every switch row lies beyond that threshold and
+    the output one row before it does not.  So over all switches of one direction the intervals
+    :math:`(y_{k-1}, y_k)` share a common point.  Were the commands paired one state late or
+    early (a bag that has log times only and logged some commands before their states), the
+    common point is in :math:`(y_{k-1+s}, y_{k+s})` for the shift :math:`s` instead.  For each
+    candidate shift this counts the switches whose interval holds the best common threshold.
+    The recorded outputs are what the controller saw (noise included), so under the right
+    pairing every switch is explained; a shift is reported only when it alone explains them all.
+
+    Returns ``{'shift': s or None, 'explained': {s: fraction}, 'switches': n}``: ``shift`` None
+    when the record has fewer than 6 switches in a loop or no shift clearly explains more.
+    """
+    win = record.relay
+    out = {'shift': None, 'explained': {}, 'switches': 0}
+    scores = {s: [] for s in shifts}
+    total = 0
+    for i in range(2):
+        # Loop i drives u_i and measures y_i (the shipped pairing; a switch of u_i that no y_i
+        # crossing explains leaves every shift equally unexplained and changes nothing).
+        u = record.u[win, i]
+        y = record.y[win, i]
+        du = np.diff(u)
+        if len(du) < 8:
+            continue
+        big = np.abs(du) > 0.5 * np.max(np.abs(du))
+        rows = np.flatnonzero(big) + 1                       # switch rows (u changed at this row)
+        rows = rows[(rows >= 2) & (rows < len(u) - 2)]
+        if len(rows) < 6:
+            continue
+        total += len(rows)
+        for s in shifts:
+            explained = 0
+            for direction in (1, -1):
+                chosen = rows[np.sign(du[rows - 1]) == direction]
+                if len(chosen) < 2:
+                    continue
+                lo = np.minimum(y[chosen - 1 + s], y[chosen + s])
+                hi = np.maximum(y[chosen - 1 + s], y[chosen + s])
+                # the threshold held by the most intervals (a sweep over their ends)
+                ends = np.concatenate([lo, hi])
+                inside = [np.count_nonzero((lo <= e + 1e-12) & (hi >= e - 1e-12)) for e in ends]
+                explained += max(inside)
+            scores[s].append(explained)
+    if total == 0:
+        return out
+    fractions = {s: float(sum(v)) / total for s, v in scores.items()}
+    out['explained'] = fractions
+    out['switches'] = total
+    # The recorded outputs are what the controller saw, noise and all: under the right pairing
+    # every switch is explained, under a wrong one some are not.
+    full = [s for s, f in fractions.items() if f >= 0.98]
+    if len(full) == 1:
+        out['shift'] = full[0]
+    return out
+
+
 def zoh_block_averages(t: np.ndarray, values: np.ndarray, start: float, width: float, count: int) -> np.ndarray:
     """
     Exact block averages of a zero-order-hold signal (each sample held until the next instant).

@@ -45,23 +45,27 @@ def _residuals_and_jacobian(problem: OutputProblem, x: np.ndarray) -> tuple:
     r"""
     Projected residuals at a batch of points and their variable-projection Jacobians.
 
-    With the weighted regressors :math:`A = Q W [r_1, r_2]` (:math:`Q` removes the segments'
-    levels, :meth:`OutputProblem.project`) and gains :math:`k = A^+ Q W y`, the residual is
-    :math:`\rho = P^\perp Q W y`, :math:`P^\perp = I - A A^+`, and Kaufman's
-    Jacobian is :math:`\partial\rho/\partial\theta_i = -P^\perp Q W (\partial r_j/\partial\theta_i) k_j`,
-    built from the exact response derivatives.
+    With the weighted linear columns :math:`A = Q W [a_1 \dots a_C]` (each path's gain column
+    and input-level columns; :math:`Q` removes the segments' levels,
+    :meth:`OutputProblem.project`) and coefficients :math:`k = A^+ Q W y`, the residual is
+    :math:`\rho = P^\perp Q W y`, :math:`P^\perp = I - A A^+`, and Kaufman's Jacobian is
+    :math:`\partial\rho/\partial\theta_i = -P^\perp Q W \sum_c (\partial a_c/\partial\theta_i) k_c`
+    over the columns of the path that :math:`\theta_i` belongs to, built from the exact derivatives.
     """
     n1 = problem.paths[0].size
-    r1, d1 = problem.responses_and_derivatives(0, x[:, :n1])
-    r2, d2 = problem.responses_and_derivatives(1, x[:, n1:])
-    k = problem.gains(r1, r2)
-    res = problem.residuals_of(r1, r2)
+    c1, d1 = problem.columns_and_derivatives(0, x[:, :n1])
+    c2, d2 = problem.columns_and_derivatives(1, x[:, n1:])
+    q = c1.shape[1]
     with np.errstate(over='ignore', invalid='ignore'):
-        cols = -problem.weighted(np.concatenate([d1 * k[:, :1, None], d2 * k[:, 1:, None]], axis=1))  # (s, n, M)
-        a = np.stack([problem.weighted(r1), problem.weighted(r2)], axis=-1)                           # (s, M, 2)
-        gram = np.swapaxes(a, 1, 2) @ a
-        coef = np.linalg.solve(gram + 1e-300 * np.eye(2), np.swapaxes(a, 1, 2) @ np.swapaxes(cols, 1, 2))
-        jac = cols - np.swapaxes(a @ coef, 1, 2)
+        a = problem.weighted(np.concatenate([c1, c2], axis=1))                  # (s, C, R)
+        k, res = problem.linear_fit(a)
+        kk = np.nan_to_num(k)
+        cols = -problem.weighted(np.concatenate([np.einsum('sc,sckr->skr', kk[:, :q], d1),
+                                                 np.einsum('sc,sckr->skr', kk[:, q:], d2)], axis=1))   # (s, n, R)
+        gram = a @ np.swapaxes(a, 1, 2)
+        reg = 1e-13 * np.maximum(np.einsum('sii->si', gram), 1e-300)[:, :, None] * np.eye(a.shape[1])
+        coef = np.linalg.solve(gram + reg, a @ np.swapaxes(cols, 1, 2))         # (s, C, n)
+        jac = cols - np.swapaxes(coef, 1, 2) @ a
     bad = ~np.all(np.isfinite(jac), axis=(1, 2))
     jac[bad] = 0.0
     return res, jac

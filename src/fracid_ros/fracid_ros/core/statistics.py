@@ -15,7 +15,8 @@ What the data say about a fit: residual statistics, parameter covariance, freque
   whose effect on the fitted output stays within the evaluation grid's own error (estimated by
   evaluating the model on a grid twice as coarse, :func:`discretisation_error`, and at least
   :data:`RESIDUAL_FLOOR` of the signal, RMS over the rows) is as good as the fit,
-  :math:`C \mathrel{+}= n\,\epsilon^2 B^{-1}`.  On a noise-free
+  :math:`C \mathrel{+}= n\,\epsilon^2 B^{-1}`; on a record without measurable noise the
+  fit's own residual is systematic too and takes that place when larger.  On a noise-free
   record the residual is discretisation, correlated from block to block and not averaged away;
   without this a record that hardly determines a static gain (measured: a fractional lag of
   order 0.5 whose creep the window does not see, 16 % off) was called certain to 1 %.
@@ -41,6 +42,7 @@ from fracid_ros.core.solver import fd_steps
 WHITENESS_LAGS = 20
 EXACT_FIT_PERCENT = 99.99            # a fit this close leaves nothing for a richer structure
 RESIDUAL_FLOOR = 1e-4                # of the relay window's RMS deviation: the least systematic error assumed
+NOISE_FREE = 1e-3                    # white noise below this fraction of the signal: a noise-free record
 BAND_PROBABILITY = 0.95
 BAND_POINTS = 48                     # frequencies of a band in the result
 
@@ -120,28 +122,33 @@ def noise_floor(record_y: np.ndarray) -> np.ndarray:
 def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, relay_rows: np.ndarray) -> dict:
     """Gains, levels, fitted response, long-run covariance, conditioning and residual tests at the optimum."""
     t1, t2 = problem.split(x)
-    r1 = problem.responses(0, t1)[0]
-    r2 = problem.responses(1, t2)[0]
-    k = problem.gains(r1[None], r2[None])[0]
-    raw = problem.target - k[0] * r1 - k[1] * r2
+    cols1 = problem.columns(0, t1)[0]                    # (q, rows): gain column, input-level columns
+    cols2 = problem.columns(1, t2)[0]
+    q = cols1.shape[0]
+    coef, _ = problem.linear_fit(problem.weighted(np.concatenate([cols1, cols2])[None]))
+    coef = coef[0]
+    k = np.array([coef[0], coef[q]])
+    r1, r2 = cols1[0], cols2[0]
+    linear = coef[:q] @ cols1 + coef[q:] @ cols2
+    raw = problem.target - linear
     levels = problem.levels_of(raw)
     level_rows = problem.level_column() @ np.nan_to_num(levels)
-    yhat = k[0] * r1 + k[1] * r2 + level_rows
+    yhat = linear + level_rows
     w = problem.weights
     mask = w > 0
     resid_all = problem.target - yhat
     resid = resid_all[mask]
-    # Jacobian of yhat in (K1, theta1, K2, theta2), the gains free parameters again.
+    # Jacobian of yhat in (K1, theta1, c1, K2, theta2, c2), the linear coefficients free again.
     steps = fd_steps(problem)
     n1 = len(t1)
 
     def yhat_batch(xs):
-        a1 = problem.responses(0, xs[:, :n1])
-        a2 = problem.responses(1, xs[:, n1:])
-        return k[0] * a1 + k[1] * a2
+        a1 = problem.columns(0, xs[:, :n1])
+        a2 = problem.columns(1, xs[:, n1:])
+        return np.einsum('c,pcr->pr', coef[:q], a1) + np.einsum('c,pcr->pr', coef[q:], a2)
 
     _, jac_theta = batched_jacobian(yhat_batch, x, steps, problem.lower(), problem.upper())
-    jac = np.column_stack([r1, jac_theta[:, :n1], r2, jac_theta[:, n1:]])
+    jac = np.column_stack([r1, jac_theta[:, :n1], cols1[1:].T, r2, jac_theta[:, n1:], cols2[1:].T])
     a = problem.project((w[:, None] * jac).T.copy()).T[mask]
     rho = problem.project(w * resid_all)[mask]
     relay_mask = mask[relay_rows]
@@ -151,8 +158,14 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
     rms_relay = float(np.sqrt(np.mean((y_relay - y_relay.mean()) ** 2))) if y_relay.size else 0.0
     scale = np.maximum(np.linalg.norm(a, axis=0), 1e-300)
     cond = float(np.linalg.cond(a / scale))
-    precision = discretisation_error(problem, x, k)
-    floor = max(RESIDUAL_FLOOR * rms_relay, precision)
+    precision = max(RESIDUAL_FLOOR * rms_relay, discretisation_error(problem, x, k))
+    floor = precision
+    relay_rms = float(np.sqrt(np.mean(relay_resid ** 2))) if relay_resid.size else 0.0
+    white = float(noise_floor(y_relay[:, None])[0]) if y_relay.size > 3 else 0.0
+    if white < NOISE_FREE * rms_relay:
+        # A record without measurable noise: what the model leaves is systematic (a structure
+        # that does not hold exactly, a process not quite at rest), not averaged away.
+        floor = max(floor, relay_rms)
     try:
         b_inv = np.linalg.inv(a.T @ a)
         meat = long_run_covariance(a * rho[:, None], lags)
@@ -170,7 +183,7 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
     wr1, wr2 = wr1 - wr1.mean(), wr2 - wr2.mean()
     denom = np.linalg.norm(wr1) * np.linalg.norm(wr2)
     path_corr = float(wr1 @ wr2 / denom) if denom > 0 else 1.0
-    se_k = (se[0], se[1 + n1])
+    se_k = (se[0], se[1 + n1 + (q - 1)])
     gain_rel = tuple(float(s / abs(kk)) if kk != 0 else math.inf for s, kk in zip(se_k, k))
     y_dev = problem.target[mask]
     spread = np.linalg.norm(y_dev - y_dev.mean())
@@ -180,17 +193,21 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
     e_t = float(np.mean(relay_resid ** 2))                 # eq. 35 on the relay window
     sse = float(resid @ resid)
     cost = float(rho @ rho)
-    q, q_limit = ljung_box(relay_resid, first_lag=1)
-    names = [f'g{output_index + 1}1.gain'] + [f'g{output_index + 1}1.{n}' for n in problem.paths[0].names] \
-        + [f'g{output_index + 1}2.gain'] + [f'g{output_index + 1}2.{n}' for n in problem.paths[1].names]
+    lb_q, lb_limit = ljung_box(relay_resid, first_lag=1)
+    names = []
+    for j in range(2):
+        prefix = f'g{output_index + 1}{j + 1}'
+        names += [f'{prefix}.gain'] + [f'{prefix}.{n}' for n in problem.paths[j].names] \
+            + [f'{prefix}.input_level_{s}' for s in range(q - 1)]
     return {
         'gains': k, 'levels': levels, 'yhat': yhat, 'se': dict(zip(names, map(float, se))), 'cov': cov,
         'cond': cond, 'path_corr': path_corr, 'gain_rel': gain_rel, 'fit_percent': fit_percent,
         'relay_fit_percent': relay_fit, 'relay_rms': float(np.sqrt(np.mean(relay_resid ** 2))),
         'relay_signal_rms': rms_relay, 'e_t': e_t, 'cost': cost, 'sse': sse, 'params': (t1, t2),
-        'jac_names': names, 'whiteness': (q, q_limit), 'n_eff': n_eff, 'bandwidth': lags,
+        'jac_names': names, 'whiteness': (lb_q, lb_limit), 'n_eff': n_eff, 'bandwidth': lags,
         'relay_cost': float(np.sum((w[relay_rows][relay_mask] * relay_resid) ** 2)),
-        'relay_rows_used': int(relay_mask.sum()), 'precision': floor,
+        'relay_rows_used': int(relay_mask.sum()), 'precision': precision, 'systematic': floor, 'columns': q,
+        'input_levels': (coef[1:q], coef[q + 1:]),
     }
 
 
@@ -209,23 +226,6 @@ def discretisation_error(problem: OutputProblem, x: np.ndarray, gains: np.ndarra
     finer = gains[0] * fine.responses(0, t1)[0][:n] + gains[1] * fine.responses(1, t2)[0][:n]
     diff = (here - finer)[problem.weights[:n] > 0]
     return float(np.sqrt(np.mean(diff ** 2))) if diff.size and np.all(np.isfinite(diff)) else 0.0
-
-
-def relay_cost_of(problem: OutputProblem, x: np.ndarray, gains: np.ndarray, relay_rows: np.ndarray) -> float:
-    """
-    The weighted squared residual over the relay rows of ``problem`` for given gains and parameters.
-
-    The levels are fitted (they are the problem's own), the gains are not: this is how a model
-    fitted to other data explains this problem's relay window.
-    """
-    t1, t2 = problem.split(x)
-    r1 = problem.responses(0, t1)[0]
-    r2 = problem.responses(1, t2)[0]
-    raw = problem.target - gains[0] * r1 - gains[1] * r2
-    levels = problem.levels_of(raw)
-    resid = raw - problem.level_column() @ np.nan_to_num(levels)
-    w = problem.weights[relay_rows]
-    return float(np.sum((w * resid[relay_rows]) ** 2))
 
 
 def band_frequencies(model, block_width: float, points: int = BAND_POINTS) -> tuple[np.ndarray, float]:
