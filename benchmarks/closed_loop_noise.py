@@ -7,7 +7,7 @@ act on it, and the recorded inputs carry it back), at the same SNR definition: t
 variance is var(y_dev) / 10^(SNR/10) of the noise-free run over the relay window.  Core
 defaults, seeds 0..N-1.
 
-    python benchmarks/closed_loop_noise.py [--seeds 5] [--snr 20] [--json OUT]
+    python benchmarks/closed_loop_noise.py [--seeds 5] [--snr 20] [--variant preset|common] [--json OUT]
 """
 
 from __future__ import annotations
@@ -35,8 +35,12 @@ from trms_sim.linear import make_plant  # noqa: E402
 from trms_sim.noise import noise_std_for_snr  # noqa: E402
 
 
-def run(plant: str, noise=None) -> Record:
-    preset = get_preset(plant)
+#: Experiment variants: the shipped preset, or one common setpoint step and equal relay heights.
+VARIANTS = {'preset': {}, 'common': {'setpoint': {'step_delay': (0.0, 0.0)}, 'relay': {'height': (0.1, 0.1)}}}
+
+
+def run(plant: str, noise=None, variant: str = 'preset') -> Record:
+    preset = get_preset(plant, **VARIANTS[variant])
     rec = run_relay_experiment(make_plant(plant.lower(), preset['sample_time']), make_controller(preset),
                                preset['duration'], preset['t0'], noise=noise)
     return Record.from_dataset_array(rec.as_array())
@@ -47,21 +51,23 @@ def main() -> int:
     parser.add_argument('--plants', default='G1,G2')
     parser.add_argument('--seeds', type=int, default=5)
     parser.add_argument('--snr', type=float, default=20.0)
+    parser.add_argument('--variant', choices=sorted(VARIANTS), default='preset',
+                        help='preset: the shipped experiment; common: one common setpoint step, equal relays (0.1)')
     parser.add_argument('--json', type=Path)
     args = parser.parse_args()
-    out = {'date': time.strftime('%Y-%m-%d'), 'snr_db': args.snr, 'plants': {}}
+    out = {'date': time.strftime('%Y-%m-%d'), 'snr_db': args.snr, 'variant': args.variant, 'plants': {}}
     for plant in args.plants.split(','):
-        preset = get_preset(plant)
-        clean = run(plant)
+        preset = get_preset(plant, **VARIANTS[args.variant])
+        clean = run(plant, variant=args.variant)
         win = (clean.t >= clean.t0) & (clean.t < clean.t0 + preset['window'])
         std = noise_std_for_snr(clean.y[win], args.snr)
         truth = true_elements(plant)
         runs = []
         for seed in range(args.seeds):
-            record = run(plant, gaussian_noise(std, seed))
+            record = run(plant, gaussian_noise(std, seed), args.variant)
             began = time.perf_counter()
             result = identify(record)
-            runs.append({'seed': seed, 'elapsed': time.perf_counter() - began,
+            runs.append({'seed': seed, 'elapsed': time.perf_counter() - began, 'ok': result.ok,
                          'structure': result.structure, 'warnings': list(result.warnings),
                          'e_f': {g: frequency_error(result.models[g], truth[g]) for g in ELEMENTS},
                          'gain': {g: static_gain_error(result.models[g], truth[g]) for g in ELEMENTS}})

@@ -466,17 +466,25 @@ def summarise(rows: list) -> dict:
     scored = [r for r in rows if 'e_f' in r]
     ok = [r for r in scored if r['ok']]
     clean = [r for r in scored if r['noise'] is None and abs(r['input_correlation']) <= 0.9]
+    clean_unfitted = [r for r in rows if 'e_f' not in r and r['noise'] is None and abs(r['input_correlation']) <= 0.9]
     noisy20 = [r for r in scored if r['noise'] == 20.0]
     out = {
         'records': len(rows), 'crashes': len(crashed), 'ok': len(ok),
         'refused_with_model': len(scored) - len(ok), 'refused_without_model': len(rows) - len(scored) - len(crashed),
         'ok_worse_than_10': sum(1 for r in ok if r['worst_e_f'] > 10.0),
-        'clean_separable': len(clean),
+        'clean_separable': len(clean) + len(clean_unfitted), 'clean_separable_unfitted': len(clean_unfitted),
         'clean_within_1': sum(1 for r in clean if r['worst_e_f'] <= 1.0),
         'clean_within_5': sum(1 for r in clean if r['worst_e_f'] <= 5.0),
         'median_worst_20db': float(np.median([r['worst_e_f'] for r in noisy20])) if noisy20 else None,
         'records_20db': len(noisy20),
     }
+    twins = [(r['worst_e_f'], r['twin_worst_e_f']) for r in scored if r.get('twin_worst_e_f') is not None
+             and r['jitter'] >= 0.2]
+    if twins:
+        ratio = np.array([j / max(w, 1e-3) for j, w in twins])
+        out['jitter_records'] = len(twins)
+        out['jitter_median_ratio'] = float(np.median(ratio))
+        out['jitter_within_1_5'] = int(np.sum(ratio <= 1.5))
     banded = [(b['error'], b['radius']) for r in scored if r['noise'] is not None and 'band' in r
               for b in r['band'].values()]
     if banded:
@@ -500,6 +508,15 @@ def main() -> int:
     for index in range(args.count):
         spec, columns, info = draw_case(args.seed + index)
         row = score(spec, columns, info, **options)
+        if spec['jitter'] > 0 and 'e_f' in row:
+            # the same record with exact stamps (same plant, design and noise), for the jitter target
+            twin = dict(spec, jitter=0.0)
+            try:
+                twin_columns, twin_info = build(twin)
+                twin_row = score(twin, twin_columns, twin_info, **options)
+                row['twin_worst_e_f'] = twin_row.get('worst_e_f')
+            except (ArithmeticError, ValueError):
+                row['twin_worst_e_f'] = None
         rows.append(row)
         worst = row.get('worst_e_f', float('nan'))
         print(f'{index:4d} seed {spec["seed"]:>8d} {row["status"]:8s} worst e_f {worst:8.2f} %  '

@@ -347,7 +347,7 @@ def test_a_command_received_before_its_state_is_paired_by_publish_time(
         # By receive time sample 44 is lost: the recording has a gap and gives no dataset; the
         # bag says how it was paired, so the offline reader finds the same gap.
         assert not probe.datasets and recorder.record is None
-        with pytest.raises(ValueError, match='not equally spaced'):
+        with pytest.raises(ValueError, match='do not pair one to one'):
             bag_io.read_record(bag)
         np.testing.assert_array_equal(bag_io.read_record(bag, pairing_clock='publish').as_array(),
                                       rig.expected(range(32, 57), 10.0))

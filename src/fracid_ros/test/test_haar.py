@@ -125,3 +125,26 @@ def test_negative_orders_and_delays_are_rejected():
         delay_matrix(-1.0, 8, 1.0)
     with pytest.raises(ValueError, match='delay must be finite'):
         delay_matrix(math.nan, 8, 1.0)
+
+
+def test_the_held_input_row_gives_the_exact_fractional_integral_of_a_delayed_held_input():
+    # I^a of a unit step delayed by L, at t = (k + 1) h: (t - L)^a / Gamma(a + 1)
+    from math import gamma
+    from fracid_ros.core.haar import held_input_integral_row
+    h, m = 0.3, 40
+    for a in (0.5, 1.0, 1.7):
+        for delay in (0.0, 0.45, 2.1):
+            row = held_input_integral_row(np.array([a]), m, h, np.array([delay]))[0]
+            t = h * np.arange(1, m + 1)
+            exact = np.clip(t - delay, 0.0, None) ** a / gamma(a + 1.0)
+            np.testing.assert_allclose(np.cumsum(row), exact, rtol=1e-12, atol=1e-14)
+
+
+def test_the_held_input_row_derivatives_are_those_of_the_row():
+    from fracid_ros.core.haar import held_input_integral_row
+    from fracid_ros.core.haar import held_input_integral_row_derivative
+    a, delay = np.array([0.7, 1.3]), np.array([0.45, 1.0])
+    row, d_alpha, d_delay = held_input_integral_row_derivative(a, 12, 0.3, delay)
+    eps = 1e-7
+    np.testing.assert_allclose((held_input_integral_row(a + eps, 12, 0.3, delay) - row) / eps, d_alpha, atol=1e-6)
+    np.testing.assert_allclose((held_input_integral_row(a, 12, 0.3, delay + eps) - row) / eps, d_delay, atol=1e-5)

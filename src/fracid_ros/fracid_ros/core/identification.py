@@ -379,7 +379,7 @@ def _best(candidates: dict) -> _Candidate:
 
 
 def _agreement(record_fit: _Candidate, window_fit: _Candidate) -> dict:
-    """
+    r"""
     How well the record fit explains the relay window, against the window fit's own.
 
     Both residuals are taken over the same samples (the relay window's), each in its own fit.

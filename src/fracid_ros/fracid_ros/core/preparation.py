@@ -45,6 +45,7 @@ PRE_WINDOW_MIN = 4          # and needs at least this many settled samples there
 TRANSIENT_BLOCKS = 16       # the record segment's blocks, at most, per block of the relay window
 RECORD_BLOCKS = 16384       # (or this many): longer records fit their transient as a second segment
 SETTLED_DRIFT = 1e-3        # a pre-window span drifting by more than this fraction of the window's swing is not settled
+NOISY = 1e-3                # (on a record whose sample-to-sample noise is below this fraction of it)
 STEADY_TOLERANCE = 0.001    # a steady span's signals stay within this fraction of their excursion
 STEADY_MIN_SAMPLES = 20     # and hold at least this many samples (and 5 % of the span searched)
 STEADY_DRIFT = 1e-4         # and drift by less than this fraction of the excursion
@@ -294,11 +295,18 @@ def _pre_window(record: Record, start: float, length: float, h: float, wanted: f
     z = record.y[pre]
     drift = np.abs(z[half:].mean(axis=0) - z[:half].mean(axis=0))
     swing = np.ptp(record.y[win], axis=0) + 1e-300
-    noise = noise_scale(z) / math.sqrt(max(half, 1))
+    white = noise_scale(z)
+    noise = white / math.sqrt(max(half, 1))
     if np.any(drift > SETTLED_DRIFT * swing + 4.0 * noise):
         k = int(np.argmax(drift / swing))
-        return span, False, (f'y{k + 1} drifts by {100 * drift[k] / swing[k]:.1f} % of its swing over the '
-                             f'{span:.4g} s before the window: the loops had not settled')
+        why = (f'y{k + 1} drifts by {100 * drift[k] / swing[k]:.1f} % of its swing over the {span:.4g} s before '
+               f'the window')
+        if np.all(white > NOISY * swing):
+            # Noise fed back by the loops makes the process wander slowly: a drift of the
+            # half-means says nothing about a transient left over, and the window fit (whose
+            # input level before the span is free) is used, the verdict judging it.
+            return span, True, why + ' (noise fed back by the loops, or the loops had not quite settled)'
+        return span, False, why + ': the loops had not settled'
     return span, True, None
 
 

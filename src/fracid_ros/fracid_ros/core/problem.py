@@ -99,6 +99,43 @@ class PathStructure:
     def size(self) -> int:
         return len(self.names)
 
+    def feasible(self, theta: np.ndarray) -> np.ndarray:
+        """``theta`` (..., size) clipped to the box."""
+        return np.clip(theta, self.lower, self.upper)
+
+    def unstable(self, theta: np.ndarray) -> np.ndarray:
+        r"""
+        Whether each double pole of the batch is unstable (a denominator zero in the right half plane).
+
+        With positive coefficients and orders up to 2 every term of
+        :math:`D(j\omega) = \tau_2^{l_2} (j\omega)^{l_2} + \tau_1^{l_1} (j\omega)^{l_1} + 1` adds
+        phase below 180 degrees and the model is stable.  A top order above 2 is negative damping
+        in the highest term, which the middle term may or may not outweigh: the model is stable
+        when :math:`\Im D > 0` where :math:`\Re D` first reaches 0 (the locus passes the origin
+        on the left).  Such models fit a lightly damped resonance well (the TRMS pitch has order
+        2.6, stable) and can fit it with a zero inside (the TRMS yaw at order 2.07 was unstable,
+        and gave the tuner a yaw loop of kp 0.1, ki 8.8): those are refused.
+        """
+        p = theta.shape[0]
+        out = np.zeros(p, bool)
+        if self.structure != 'fo2':
+            return out
+        l1 = theta[:, 2]
+        l2 = l1 + theta[:, 3]
+        check = np.flatnonzero(l2 > 2.0)
+        if check.size == 0:
+            return out
+        a1 = np.exp(theta[check, 0] * l1[check])[:, None]
+        a2 = np.exp(theta[check, 1] * l2[check])[:, None]
+        o1, o2 = l1[check, None], l2[check, None]
+        w = np.logspace(-8, 8, 1601)[None]
+        with np.errstate(over='ignore', invalid='ignore'):
+            re = 1.0 + a2 * w ** o2 * np.cos(o2 * np.pi / 2) + a1 * w ** o1 * np.cos(o1 * np.pi / 2)
+            im = a2 * w ** o2 * np.sin(o2 * np.pi / 2) + a1 * w ** o1 * np.sin(o1 * np.pi / 2)
+        k = np.argmax(re <= 0, axis=1)
+        out[check] = ~(im[np.arange(len(k)), k] > 0)
+        return out
+
     def delays(self, theta: np.ndarray) -> np.ndarray:
         if self.fixed_delay is not None:
             return np.full(theta.shape[:-1], self.fixed_delay)
@@ -377,7 +414,7 @@ class OutputProblem:
         theta = np.atleast_2d(theta)
         path = self.paths[j]
         g = path.kernels(theta, self.m_fine, self.h)
-        bad = kernel_diverges(g)
+        bad = kernel_diverges(g) | path.unstable(theta)
         z = causal_convolve(self.inputs[:, j], g[:, None, :], self.m_fine)
         y = self._rows(z, j)[:, None]
         if steps and len(self._step_segments):
@@ -406,7 +443,7 @@ class OutputProblem:
         n, d, dn, dd = path.operator_rows(theta, mf, self.h, derivatives=True)
         inv_d = series_inverse(d)
         g = causal_convolve(n, inv_d, mf)
-        bad = kernel_diverges(g)
+        bad = kernel_diverges(g) | path.unstable(theta)
         dg = causal_convolve(inv_d[:, None, :], dn - causal_convolve(g[:, None, :], dd, mf), mf)   # (p, k, mf)
         u = self.inputs[:, j]                                               # (S, mf)
         z = causal_convolve(u, g[:, None, :], mf)                           # (p, S, mf)
@@ -541,6 +578,11 @@ class OutputProblem:
             res = self.wy - k[:, :1] * a1 - k[:, 1:] * a2
         res[~np.all(np.isfinite(res), -1)] = 1e6 * (np.abs(self.wy).max() + 1.0)
         return res
+
+    def feasible(self, x: np.ndarray) -> np.ndarray:
+        """Parameters of both paths made feasible (:meth:`PathStructure.feasible`)."""
+        n1 = self.paths[0].size
+        return np.concatenate([self.paths[0].feasible(x[..., :n1]), self.paths[1].feasible(x[..., n1:])], axis=-1)
 
     def lower(self) -> np.ndarray:
         return np.concatenate([p.lower for p in self.paths])

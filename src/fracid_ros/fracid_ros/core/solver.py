@@ -102,7 +102,7 @@ def batched_levenberg_marquardt(problem: OutputProblem, starts: np.ndarray, iter
 
     """
     lower, upper = problem.lower(), problem.upper()
-    x = np.clip(starts, lower, upper)
+    x = problem.feasible(starts)
     s, n = x.shape
     lam = np.full(s, 1e-2)
     active = np.ones(s, bool)
@@ -150,7 +150,7 @@ def batched_levenberg_marquardt(problem: OutputProblem, starts: np.ndarray, iter
         # nearly flat direction from throwing a start into another basin.
         reach = np.max(np.abs(step) / span, axis=-1, keepdims=True)
         step = step * np.minimum(1.0, STEP_LIMIT / np.maximum(reach, 1e-300))
-        trial = np.clip(xa - step, lower, upper)
+        trial = problem.feasible(xa - step)
         rt, jt = _residuals_and_jacobian(problem, trial)
         ct = 0.5 * np.sum(rt * rt, -1)
         better = ct < cost[idx]
@@ -209,7 +209,7 @@ def fit_output(problem: OutputProblem, options, label: str,
     thetas, responses = [], []
     for j, path in enumerate(coarse.paths):
         sampler = qmc.Sobol(path.size, scramble=True, seed=options.seed + 7919 * j + 104729 * int(label[1:]))
-        theta = qmc.scale(sampler.random(n_cand), path.lower, path.upper)
+        theta = path.feasible(qmc.scale(sampler.random(n_cand), path.lower, path.upper))
         r = np.concatenate([coarse.responses(j, chunk) for chunk in np.array_split(theta, max(1, n_cand // 128))])
         thetas.append(theta)
         responses.append(r)

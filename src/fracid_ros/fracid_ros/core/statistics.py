@@ -36,7 +36,6 @@ from scipy.stats import chi2
 
 from fracid_ros.core.metrics import phase_crossover
 from fracid_ros.core.problem import OutputProblem
-from fracid_ros.core.solver import batched_jacobian
 from fracid_ros.core.solver import fd_steps
 
 WHITENESS_LAGS = 20
@@ -119,6 +118,30 @@ def noise_floor(record_y: np.ndarray) -> np.ndarray:
     return np.median(np.abs(d2), axis=0) / (0.6745 * math.sqrt(6.0))
 
 
+def _two_sided_jacobian(fun, x: np.ndarray, steps: np.ndarray, lower, upper) -> np.ndarray:
+    """
+    Central differences evaluated as one batch; one-sided where a side leaves the box or the
+    model's stable region (an optimum on the edge of stability is common for a lightly damped
+    resonance), zero where neither side is usable.
+    """
+    n = len(x)
+    xs = np.repeat(x[None, :], 2 * n, axis=0)
+    xs[np.arange(n), np.arange(n)] += steps
+    xs[n + np.arange(n), np.arange(n)] -= steps
+    f = fun(np.vstack([x[None], np.clip(xs, lower, upper)]))
+    f0, up, down = f[0], f[1:n + 1], f[n + 1:]
+    up_ok = np.all(np.isfinite(up), -1) & (x + steps <= upper)
+    down_ok = np.all(np.isfinite(down), -1) & (x - steps >= lower)
+    jac = np.zeros((n, f0.size))
+    both = up_ok & down_ok
+    jac[both] = (up[both] - down[both]) / (2 * steps[both, None])
+    only_up = up_ok & ~down_ok
+    jac[only_up] = (up[only_up] - f0) / steps[only_up, None]
+    only_down = down_ok & ~up_ok
+    jac[only_down] = (f0 - down[only_down]) / steps[only_down, None]
+    return jac.T
+
+
 def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, relay_rows: np.ndarray) -> dict:
     """Gains, levels, fitted response, long-run covariance, conditioning and residual tests at the optimum."""
     t1, t2 = problem.split(x)
@@ -147,7 +170,7 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
         a2 = problem.columns(1, xs[:, n1:])
         return np.einsum('c,pcr->pr', coef[:q], a1) + np.einsum('c,pcr->pr', coef[q:], a2)
 
-    _, jac_theta = batched_jacobian(yhat_batch, x, steps, problem.lower(), problem.upper())
+    jac_theta = _two_sided_jacobian(yhat_batch, x, steps, problem.lower(), problem.upper())
     jac = np.column_stack([r1, jac_theta[:, :n1], cols1[1:].T, r2, jac_theta[:, n1:], cols2[1:].T])
     a = problem.project((w[:, None] * jac).T.copy()).T[mask]
     rho = problem.project(w * resid_all)[mask]

@@ -1,0 +1,143 @@
+"""Records this project did not design: any window, any start, jittered stamps, parts that disagree, the verdict."""
+
+from fracid_ros.core.identification import identify
+from fracid_ros.core.metrics import frequency_error
+from fracid_ros.core.metrics import phase_crossover
+from fracid_ros.core.record import Record
+import numpy as np
+import pytest
+from relay_pid.experiment import gaussian_noise
+from relay_pid.experiment import run_relay_experiment
+from relay_pid.presets import get_preset
+from relay_pid.presets import make_controller
+from trms_sim.linear import make_plant
+
+ELEMENTS = ('g11', 'g12', 'g21', 'g22')
+
+
+def g1_record(noise=None, **overrides):
+    preset = get_preset('G1', **overrides)
+    rec = run_relay_experiment(make_plant('g1', preset['sample_time']), make_controller(preset),
+                               preset['duration'], preset['t0'], noise=noise)
+    return Record.from_dataset_array(rec.as_array())
+
+
+def worst_error(result, truth):
+    return max(frequency_error(result.models[g], truth[g]) for g in ELEMENTS)
+
+
+def test_a_window_that_is_not_a_power_of_two_samples_is_fitted_as_it_is(truth):
+    # 132 s at 0.25 s: 528 samples after t0 (this crashed with a broadcast error before)
+    result = identify(g1_record(window=132.0))
+    assert result.samples == 528 and result.window == pytest.approx(132.0)
+    assert result.ok and worst_error(result, truth('G1')) < 0.05
+
+
+def test_a_record_that_begins_at_the_step_is_not_taken_for_a_rest(truth):
+    # The first sample carries the step; the inputs hold still for four samples only because the
+    # plant's dead time holds the outputs.  Taking them for a rest gave g11 a gain of -0.96.
+    record = g1_record(setpoint={'step_time': 0.0, 'step_delay': (0.0, 0.0)})
+    result = identify(record)
+    assert any('does not start at rest' in n for n in result.notes)
+    assert {s['chosen'] for s in result.strategy.values()} == {'window'}
+    assert result.ok and worst_error(result, truth('G1')) < 0.1
+    # Told the state before the record, the whole record is fitted from its first sample.
+    told = identify(record, rest_before=(0.0, 0.0, 0.0, 0.0))
+    assert {s['chosen'] for s in told.strategy.values()} == {'record'}
+    assert told.ok and worst_error(told, truth('G1')) < 0.01
+
+
+def test_parts_of_the_record_that_disagree_leave_the_window_fit_and_say_so(truth):
+    # A disturbance on y1 during the setpoint transient (a load that came and went) makes the
+    # record from its rest disagree with the relay window; the model comes from the window.
+    record = g1_record()
+    y = record.y.copy()
+    bump = (record.t > 60.0) & (record.t < 140.0)
+    y[bump, 0] += 0.5
+    disturbed = Record.from_arrays(record.t, record.u[:, 0], record.u[:, 1], y[:, 0], y[:, 1], t0=record.t0)
+    result = identify(disturbed, structure='fo1')
+    assert result.strategy['y1']['chosen'] == 'window'
+    assert result.strategy['y1']['agreement']['agree'] is False
+    assert any("y1: the record's parts disagree" in n for n in result.notes)
+    assert result.strategy['y2']['chosen'] == 'record'
+    errors = {g: frequency_error(result.models[g], truth('G1')[g]) for g in ELEMENTS}
+    assert errors['g21'] < 0.05 and errors['g22'] < 0.05
+
+
+def test_jittered_stamps_are_fitted_from_the_actual_stamps(truth):
+    # The G1 record with every stamp moved by up to 20 % of the period and the outputs sampled
+    # at the moved instants (the exact response interpolated finely): the inputs are held
+    # between the actual stamps.
+    record = g1_record()
+    rng = np.random.default_rng(5)
+    t = record.t + rng.uniform(-0.2, 0.2, record.t.size) * 0.25
+    t[0] = record.t[0]
+    fine = np.arange(record.t[0], record.t[-1] + 0.25, 0.25 / 64)
+    plant = make_plant('g1', 0.25 / 64)
+    u_fine = record.u[np.clip(np.searchsorted(t, fine, side='right') - 1, 0, len(t) - 1)]
+    y_fine = np.array([plant.output()] + [plant.step(uk) for uk in u_fine[:-1]])
+    y = np.column_stack([np.interp(t, fine, y_fine[:, i]) for i in range(2)])
+    jittered = Record.from_arrays(t, record.u[:, 0], record.u[:, 1], y[:, 0], y[:, 1], t0=record.t0)
+    assert jittered.stamp_jitter > 0.2
+    result = identify(jittered, structure='fo1')
+    assert any('stamps jitter' in n and 'nothing is resampled' in n for n in result.notes)
+    assert result.ok and worst_error(result, truth('G1')) < 1.0
+
+
+def test_collinear_inputs_are_not_ok():
+    t = np.arange(700) * 0.25
+    square = np.sign(np.sin(2 * np.pi * t / 12.0)) * (t >= 50.0)
+    g1 = make_plant('g1', 0.25)
+    u = np.column_stack([0.1 * square, 0.05 * square])
+    y = np.array([g1.output()] + [g1.step(uk) for uk in u[:-1]])
+    record = Record.from_arrays(t, u[:, 0], u[:, 1], y[:, 0], y[:, 1], t0=50.0)
+    result = identify(record, structure='fo1')
+    assert not result.ok
+    assert any('uncertain' in r for r in result.reasons)
+    assert any('collinear' in n for n in result.notes)
+
+
+def test_the_band_holds_the_true_response_at_the_phase_crossover_under_noise_in_the_loops(truth):
+    clean = g1_record()
+    win = (clean.t >= clean.t0) & (clean.t < clean.t0 + 128.0)
+    std = 0.1 * clean.y[win].std(axis=0)                  # 20 dB over the relay window
+    inside, radii, errors = 0, [], []
+    for seed in range(3):
+        result = identify(g1_record(noise=gaussian_noise(std, seed)))
+        for g in ELEMENTS:
+            wc = phase_crossover(truth('G1')[g])
+            error = abs(result.models[g].frequency_response(np.array([wc]))[0]
+                        - truth('G1')[g].frequency_response(np.array([wc]))[0])
+            radius = float(result.band_radius(g, wc)[0])
+            inside += error <= radius
+            radii.append(radius)
+            errors.append(error)
+    assert inside >= 10                                    # of 12
+    assert np.median(radii) < 4.0 * np.median(errors)      # honest, not huge
+
+
+def test_the_json_carries_the_verdict_and_the_bands(relay_record):
+    result = identify(relay_record('G2'))
+    data = result.to_json()
+    assert data['diagnostics']['ok'] is True and data['diagnostics']['reasons'] == []
+    assert set(data['uncertainty']) == set(ELEMENTS)
+    band = data['uncertainty']['g21']
+    assert len(band['frequencies']) == len(band['radius']) == len(band['relative'])
+    assert band['frequencies'][0] == 0.0 and band['frequencies'][-1] == pytest.approx(band['w_c'])
+    assert 0 < band['max_relative'] < 0.1
+    assert data['diagnostics']['strategy']['y1']['chosen'] in ('record', 'window')
+
+
+def test_double_poles_with_a_top_order_above_two_are_refused_only_when_unstable():
+    from fracid_ros.core.problem import Bounds
+    from fracid_ros.core.problem import PathStructure
+    import math
+    path = PathStructure('fo2', Bounds(), None, (0.01, 100.0), (0.0, 10.0))
+
+    def theta(a2, l2, a1, l1):
+        return [math.log(a1) / l1, math.log(a2) / l2, l1, l2 - l1, 0.0]
+    batch = np.array([theta(12.13, 2.066, 0.2534, 0.5662),     # the TRMS yaw fit that was unstable
+                      theta(0.2762, 2.585, 0.7977, 1.085),     # the TRMS pitch fit, stable
+                      theta(1.0, 2.0, 2.0, 1.0),               # (s + 1)^2
+                      theta(1.0, 2.3, 0.01, 1.0)])
+    assert path.unstable(batch).tolist() == [True, False, False, True]

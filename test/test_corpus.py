@@ -1,0 +1,36 @@
+"""
+A fast slice of the validation corpus (``benchmarks/corpus.py``): records no preset was tuned on.
+
+What must hold on every record, whatever the draw: no crash (a refusal names its reason), no
+model called ok whose worst e_f exceeds 10 %, and noise-free records whose inputs separate the
+paths identified well when the verdict is ok.  The whole corpus, with its figures, is
+BENCHMARKS.md's.
+"""
+
+from pathlib import Path
+import sys
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'benchmarks'))
+
+import corpus  # noqa: E402
+
+#: Seeds of the slice: the first draws of the benchmark's seed (2026), as they come.
+SLICE = tuple(range(2026, 2034))
+
+
+@pytest.mark.parametrize('seed', SLICE)
+def test_a_record_of_the_corpus_is_identified_or_refused_with_a_reason(seed):
+    spec, columns, info = corpus.draw_case(seed)
+    row = corpus.score(spec, columns, info)
+    assert row['status'] != 'crash', row.get('error')
+    if row['status'] == 'refused' and 'e_f' not in row:
+        assert row['error'], row                             # refused before a fit: says why
+        return
+    if row['ok']:
+        assert row['worst_e_f'] <= 10.0, (spec, row['e_f'], row['warnings'])
+    else:
+        assert row['reasons'], row                           # not ok: says why
+    if row['ok'] and spec['noise']['snr_db'] is None and abs(row['input_correlation']) <= 0.9:
+        assert row['worst_e_f'] <= 5.0, (spec, row['e_f'])
