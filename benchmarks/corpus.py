@@ -20,8 +20,8 @@ Each record is drawn at random, from one seed, over what a user may bring:
   period early or late) and holds u between them; the record carries the actual stamps.
 
 The closed loop is simulated exactly for held inputs from each element's exact step response
-(``trms_sim.linear.TransferElement.step_response``) tabulated at 1/32 of the period and
-interpolated, so jittered instants cost nothing more.  A draw whose loops are unstable, do
+(``trms_sim.linear.TransferElement.step_response``) at every lag of the run and
+interpolated at jittered instants (exact at the multiples of the period for uniform ones).  A draw whose loops are unstable, do
 not settle where the design needs it, or whose relays do not switch is drawn again; what is
 kept is described by its ``spec`` (JSON), from which :func:`build` makes the record again.
 
@@ -46,7 +46,7 @@ import numpy as np
 
 ELEMENTS = ('g11', 'g12', 'g21', 'g22')
 FAMILIES = ('fopdt', 'fo1', 'fo2', 'so')
-TABLE_DENSITY = 32          # step-response table points per sample period
+TABLE_DENSITY = 16          # step-response table points per sample period (jittered stamps)
 
 
 # --------------------------------------------------------------------------------------------
@@ -175,20 +175,30 @@ def _ultimate(element, sample_time: float) -> tuple[float, float]:
 
 
 class _StepTables:
-    """Step responses of the four elements tabulated finely, interpolated at any lag."""
+    """
+    Step responses of the four elements at every lag the run needs.
 
-    def __init__(self, elements: dict, sample_time: float, horizon: float) -> None:
-        self.dt = sample_time / TABLE_DENSITY
+    Uniform stamps: exactly at the multiples of the period (the lags of a uniform run).  Jittered
+    stamps: tabulated at 1/TABLE_DENSITY of the period and interpolated linearly.
+    """
+
+    def __init__(self, elements: dict, sample_time: float, horizon: float, uniform: bool) -> None:
+        self.uniform = uniform
+        self.ts = sample_time
+        self.dt = sample_time if uniform else sample_time / TABLE_DENSITY
         self.grid = np.arange(0.0, horizon + 2 * sample_time, self.dt)
         self.tables = {}
         self.delays = {}
         for name, e in elements.items():
-            self.tables[name] = e.step_response(self.grid)
             self.delays[name] = e.delay
+            lags = self.grid - e.delay if uniform else self.grid
+            self.tables[name] = e.step_response(lags)
             if not np.all(np.isfinite(self.tables[name])):
                 raise ArithmeticError(f'{name}: step response not finite')
 
     def value(self, name: str, lag: np.ndarray) -> np.ndarray:
+        if self.uniform:
+            return self.tables[name][np.rint(lag / self.ts).astype(int)]
         tau = lag - self.delays[name]
         return np.interp(tau, self.grid, self.tables[name], left=0.0)
 
@@ -278,7 +288,7 @@ def _noise_sequence(spec: dict, n: int, std: np.ndarray) -> np.ndarray:
     return coloured * std
 
 
-def simulate(spec: dict, noise_std=None) -> dict:
+def simulate(spec: dict, noise_std=None, tables=None) -> dict:
     """
     Run the closed loop of ``spec`` and return every signal (all samples from t = 0).
 
@@ -303,7 +313,9 @@ def simulate(spec: dict, noise_std=None) -> dict:
 
     controller = tito(pids, relays, setpoint)
     controller.start_experiment(sched['t0'])
-    tables = _StepTables(elements, spec['sample_time'], sched['duration'] - t[0] + spec['sample_time'])
+    if tables is None:
+        tables = _StepTables(elements, spec['sample_time'], sched['duration'] - t[0] + spec['sample_time'],
+                             uniform=spec['jitter'] == 0)
     noise = np.zeros((n, 2)) if noise_std is None else _noise_sequence(spec, n, np.asarray(noise_std))
     u = np.zeros((n, 2))
     y = np.zeros((n, 2))
@@ -326,7 +338,7 @@ def simulate(spec: dict, noise_std=None) -> dict:
         relay[k] = active
         y[k] = ym
     return {'t': t, 'u': u, 'y': y, 'relay': relay, 't0': controller.t0, 'schedule': sched,
-            'heights': [r.height for r in relays]}
+            'heights': [r.height for r in relays], 'tables': tables}
 
 
 def _check(spec: dict, run: dict) -> None:
@@ -371,7 +383,7 @@ def build(spec: dict):
     if spec['noise']['snr_db'] is not None:
         dev = clean['y'][win] - clean['y'][win].mean(axis=0)
         std = np.sqrt(np.mean(dev ** 2, axis=0) / 10 ** (spec['noise']['snr_db'] / 10))
-        run = simulate(spec, noise_std=std)
+        run = simulate(spec, noise_std=std, tables=clean['tables'])
         _check(spec, run)
     keep = run['t'] >= sched['log_start'] - 1e-9
     uw = run['u'][win] - run['u'][win].mean(axis=0)

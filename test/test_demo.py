@@ -44,6 +44,8 @@ def test_the_demo_on_g1_prints_four_models_and_leaves_the_bag_and_the_model_json
     assert record.t[0] == 0.0 and 300.0 <= record.t0 <= 305.0
     model = json.loads(bag.with_name(bag.name + '.model.json').read_text())
     assert model['structure'] == 'fo1' and model['warnings'] == []
+    assert model['diagnostics'] == {'ok': True, 'reasons': []}
+    assert 'verdict: ok, the models can be used' in out
     assert model['samples'] == 512 and model['sample_time'] == 0.25
     true = plant_spec('g1').elements
     for i in range(2):

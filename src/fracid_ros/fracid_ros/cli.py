@@ -4,7 +4,7 @@ The ``fracid`` command: offline identification of the four fractional models of 
 ``fracid identify DATA``
     DATA is a rosbag2 directory, a bare ``.mcap`` file or a CSV (``t,u1,u2,y1,y2[,relay]``).
     Fits g11, g12, g21, g22, prints them in the paper's notation, writes ``--json`` (the model
-    JSON of ``interfaces.md``) and ``--report DIR`` (figures and ``report.md``).
+    JSON of ``docs/interfaces.md``) and ``--report DIR`` (figures and ``report.md``).
 ``fracid validate MODEL.json DATA``
     Drives the models with the record's measured inputs and prints e_t (eq. 35) and the
     relative error per output (the paper's Table 3), with a figure.
@@ -80,7 +80,7 @@ def _span(text: str) -> tuple[float | None, float | None]:
 
 # ------------------------------------------------------------------------------ arguments
 def _data_arguments(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group('record', 'where the record is (bags: the topics of interfaces.md under any namespace)')
+    g = p.add_argument_group('record', 'where the record is (bags: the topics of docs/interfaces.md under any namespace)')
     g.add_argument('--t0', type=float, metavar='S',
                    help='relay switch time in s: needed for a CSV without a relay column and for a bag '
                         'without experiment_status; overrides the bag\'s statuses')

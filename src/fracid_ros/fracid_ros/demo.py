@@ -236,6 +236,7 @@ def model_json(models: dict[str, FractionalModel], values: dict) -> dict:
                   for y in ('y1', 'y2')}
     for key in ('samples', 'sample_time', 'structure', 'warnings'):
         out[key] = values.get(key)
+    out['diagnostics'] = {'ok': values.get('ok', True), 'reasons': list(values.get('reasons') or [])}
     return out
 
 
@@ -400,8 +401,14 @@ def main(argv: list[str] | None = None) -> int:
         print()
         for g in ELEMENTS:
             print(models[g].format(g))
+        reasons = list(values.get('reasons') or [])
+        for reason in reasons:
+            print(f'not ok: {reason}')
         for warning in values.get('warnings') or []:
-            print(f'warning: {warning}')
+            if warning not in reasons:
+                print(f'warning: {warning}')
+        print('verdict: ' + ('ok, the models can be used' if values.get('ok', True)
+                             else 'not ok, the models must not be used as they are (the reasons above)'))
         errors = truth_errors(args.plant, models)
         if errors:
             print('e_f (eq. 36, w_c = phase crossover of the true element): ' + ', '.join(

@@ -7,7 +7,7 @@ and publishes what comes out.  The worker is a thread that runs the fit in a chi
 (parameter ``fit_process``, default true; :mod:`fracid_ros.worker_process` says why), or in
 itself when ``fit_process`` is false.
 
-Interface (all names relative, so the node runs under a namespace; see ``interfaces.md``):
+Interface (all names relative, so the node runs under a namespace; see ``docs/interfaces.md``):
 
 * subscribes ``dataset`` (std_msgs/Float64MultiArray, reliable, transient local, depth 1): a
   6 x N row-major array, ``layout.dim[0]`` ``signal`` (size 6: t, u1, u2, y1, y2, relay),
@@ -19,7 +19,7 @@ Interface (all names relative, so the node runs under a namespace; see ``interfa
   (DOUBLE_ARRAY, highest order first) and ``g.delay`` (DOUBLE) for g in g11, g12, g21, g22;
   ``y1.cost``, ``y2.cost``, ``y1.e_t``, ``y2.e_t`` (DOUBLE), ``samples`` (INTEGER),
   ``sample_time`` (DOUBLE, the block width), ``structure`` (STRING) and ``warnings``
-  (STRING_ARRAY); additions to ``interfaces.md``: ``ok`` (BOOL, the verdict), ``reasons``
+  (STRING_ARRAY); additions to ``docs/interfaces.md``: ``ok`` (BOOL, the verdict), ``reasons``
   (STRING_ARRAY, why not ok), ``g.band_frequencies`` and ``g.band_radius`` (DOUBLE_ARRAY, the
   95 % radius of the element's frequency response there).  A fit that did not converge never
   publishes a model; one that converged but is not ok does, with ``ok`` false, so that a tuner
@@ -28,7 +28,7 @@ Interface (all names relative, so the node runs under a namespace; see ``interfa
   models in plain text (:meth:`IdentificationResult.summary`), or
   ``identification failed: <reason>``.
 * publishes ``identification_status`` (diagnostic_msgs/DiagnosticArray, reliable, transient
-  local, depth 1; an addition to ``interfaces.md``) on every change: ``status[0].name`` =
+  local, depth 1; an addition to ``docs/interfaces.md``) on every change: ``status[0].name`` =
   ``identification``, ``message`` one of ``idle``, ``running``, ``done``, ``failed``; ``values``
   hold ``reason`` (empty unless failed), ``trigger`` (dataset or service), ``dataset_samples``,
   ``queued`` (true/false; ``queued_samples`` when true: ``running`` is published again when a
@@ -196,7 +196,7 @@ def model_parameters(result):
     """
     Return the ``model`` message's parameters of a result as rclpy Parameters, in message order.
 
-    Names as in ``interfaces.md`` (without the node's ``model.`` prefix).
+    Names as in ``docs/interfaces.md`` (without the node's ``model.`` prefix).
     """
     params = []
     for g in ELEMENTS:

@@ -5,7 +5,7 @@ What the ``fracid`` command does, without its argument parsing and printing, so 
 from Python and testable without a shell:
 
 * :func:`load_data` reads a record from a rosbag2 directory, a bare ``.mcap`` file or a CSV
-  (``interfaces.md``), relay experiments and verification runs alike;
+  (``docs/interfaces.md``), relay experiments and verification runs alike;
 * :func:`read_model_json` reads a model JSON (``fracid identify --json``), checked against
   :func:`model_json_problems`;
 * :func:`truth_models` gives the exact elements of a built-in plant (``trms_sim``) or of a
@@ -50,7 +50,7 @@ PLANTS = ('G1', 'G2', 'F1')
 
 
 class ModelFileError(FracidError, ValueError):
-    """A model file that cannot be read or does not follow the model JSON of ``interfaces.md``."""
+    """A model file that cannot be read or does not follow the model JSON of ``docs/interfaces.md``."""
 
 
 # ------------------------------------------------------------------------------ records
@@ -183,7 +183,7 @@ def _number(value, allow_null: bool = False) -> bool:
 
 def model_json_problems(data) -> list:
     """
-    Return what in ``data`` does not follow the model JSON of ``interfaces.md`` (empty: valid).
+    Return what in ``data`` does not follow the model JSON of ``docs/interfaces.md`` (empty: valid).
 
     Required: ``g11``, ``g12``, ``g21``, ``g22``, each with ``num_coefficients``,
     ``num_orders``, ``den_coefficients``, ``den_orders`` (non-empty lists of numbers) and
@@ -231,7 +231,7 @@ def model_json_problems(data) -> list:
 
 def read_model_json(path: str | Path) -> dict:
     """
-    Read the four models of a model JSON (``fracid identify --json``, ``interfaces.md``).
+    Read the four models of a model JSON (``fracid identify --json``, ``docs/interfaces.md``).
 
     :raises ModelFileError: the file is missing, is not JSON, does not follow the schema
         (:func:`model_json_problems`, the first problems named), or holds an invalid model.

@@ -9,7 +9,7 @@ service (relay_pid changes gains bumplessly).
 Interface (all names relative):
 
 * subscribes ``model`` (rcl_interfaces/ParameterEvent, reliable, transient local, depth 1; the
-  identifier's message, ``interfaces.md``) and ``command`` (std_msgs/Float64MultiArray, the
+  identifier's message, ``docs/interfaces.md``) and ``command`` (std_msgs/Float64MultiArray, the
   inputs applied: the last one is the operating point of the input limits); for the autotune
   also ``state`` (sensor_msgs/JointState) and ``experiment_status`` (relay_pid's, latched).
 * calls ``<relay_pid>/get_parameters`` and ``<relay_pid>/set_parameters``

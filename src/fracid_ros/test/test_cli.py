@@ -71,7 +71,7 @@ ELEMENT_KEYS = {'num_coefficients', 'num_orders', 'den_coefficients', 'den_order
 
 
 def assert_model_json(data):
-    """The model JSON of interfaces.md: keys and types, as a consumer relies on them."""
+    """The model JSON of docs/interfaces.md: keys and types, as a consumer relies on them."""
     from fracid_ros.offline import model_json_problems
     assert model_json_problems(data) == []
     assert {'g11', 'g12', 'g21', 'g22', 'fit', 'samples', 'sample_time', 'structure', 'warnings'} <= set(data)

@@ -10,7 +10,7 @@ def test_table2_holds_three_rows_per_benchmark_in_the_papers_notation():
     assert sorted(paper.TABLE2) == [(p, m) for p in ('G1', 'G2')
                                     for m in ('berner2017a', 'proposed', 'proposed_snr20')]
     g1 = paper.TABLE2['G1', 'proposed']
-    # the example of interfaces.md is the paper's printed g11 of G1
+    # the example of docs/interfaces.md is the paper's printed g11 of G1
     assert g1.models['g11'].format('g11') == 'g11(s) = 12.67 / (17.01 s^0.952 + 0.95) e^(-0.84 s)'
     assert g1.models['g22'].format('g22') == 'g22(s) = -20.43 / (14.37 s^0.987 + 1.01) e^(-2.74 s)'
     assert g1.e_t == (0.0268, 0.1348) and g1.e_f == {'g11': 4.5087, 'g12': 7.7185, 'g21': 6.4401, 'g22': 4.4085}

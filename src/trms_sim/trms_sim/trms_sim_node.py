@@ -3,7 +3,7 @@ ROS 2 adapter over the plant library: publish a plant's outputs, apply the contr
 
 The node is thin: the plants (:func:`trms_sim.plants.make_plant`) and the measurement noise
 (:class:`trms_sim.noise.MeasurementNoise`) hold all the numerics; this module only moves numbers
-between them and the graph (topics per ``interfaces.md``, relative names).
+between them and the graph (topics per ``docs/interfaces.md``, relative names).
 
 Topics
 ------

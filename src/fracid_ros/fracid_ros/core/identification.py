@@ -81,6 +81,7 @@ NOISE_MARGIN = 5.0                  # residual RMS above this many times the noi
 AGREEMENT_PROBABILITY = 0.999       # of the chi-square test that the record's model explains the window
 EXACT_MARGIN = 3.0                  # a residual within this many times the evaluation's precision is exact
 AGREEMENT_FLOOR = 1e-3              # of the window's RMS signal: below this the fits agree whatever the ratio
+AGREEMENT_MARGIN = 0.25             # the record fit may leave this much more of the window's cost (12 % RMS)
 
 
 @dataclass(frozen=True)
@@ -365,11 +366,12 @@ def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by
         p = 2 + int(data.levels.sum()) + sum(path.size for path in problem.paths)
         out[structure] = _Candidate(data.kind, structure, problem, fit, stats, _bic(stats['sse'], n_used, p), data)
         exact = stats['fit_percent'] >= EXACT_FIT_PERCENT or stats['relay_rms'] <= EXACT_MARGIN * stats['precision']
-        if options.structure == 'auto' and structure == 'fo1' and (exact or stats['whiteness'][0] <= stats['whiteness'][1]):
-            # The single pole leaves only white noise, or nothing beyond the evaluation's own
-            # precision: the double pole cannot be justified, and is not fitted.  (Measured: at a 99.9 % limit G2's y2 kept the
-            # single pole in more noise seeds and its weak cross path g21 lost accuracy,
-            # median e_f 1.7 -> 9.0 %; hence 99 %.)
+        if options.structure == 'auto' and structure == 'fo1' and exact:
+            # The single pole leaves nothing beyond the evaluation's own precision: the double
+            # pole cannot be justified, and is not fitted.  Otherwise it is, and BIC decides: a
+            # residual that looks white does not say the single pole suffices (measured on G2 at
+            # 20 dB, fitted on samples: the Ljung-Box test passed y2's single pole in every seed,
+            # and its weak cross path g21 came out 8-10 % off instead of 1-2 %).
             break
     return out
 
@@ -386,7 +388,10 @@ def _agreement(record_fit: _Candidate, window_fit: _Candidate) -> dict:
     Under a model that holds for the whole record, the record fit's residual there exceeds the
     window fit's (which has the window to itself) by about :math:`\sigma^2 \chi^2_p`: the test
     allows the 99.9 % quantile of that for the window's effective number of independent rows, and
-    a floor of :data:`AGREEMENT_FLOOR` of the signal (RMS).  The record fit is not evaluated on
+    a floor of :data:`AGREEMENT_FLOOR` of the signal (RMS), and never less than
+    :data:`AGREEMENT_MARGIN` more (measured on G2 at 20 dB: the chi-square quantile alone
+    allowed 2.6 % where noise gave 3-5 %, and the window's model, worse in its static gains,
+    was taken in two seeds of six).  The record fit is not evaluated on
     the window fit's data: where the process had not quite settled before the window, that data
     is the less exact of the two, and the true model would look worse there than the window's
     own fit.
@@ -396,7 +401,7 @@ def _agreement(record_fit: _Candidate, window_fit: _Candidate) -> dict:
     n_rows = max(1, window_fit.stats['relay_rows_used'])
     p = 2 + sum(path.size for path in window_fit.problem.paths)
     n_eff = max(window_fit.stats['n_eff'], p + 1.0)
-    allowed = cost_window * (1.0 + chi2.ppf(AGREEMENT_PROBABILITY, p) / n_eff)
+    allowed = cost_window * max(1.0 + chi2.ppf(AGREEMENT_PROBABILITY, p) / n_eff, 1.0 + AGREEMENT_MARGIN)
     floor = (AGREEMENT_FLOOR * window_fit.stats['relay_signal_rms']) ** 2 * n_rows
     ratio = cost_record / cost_window if cost_window > 0 else math.inf
     return {'agree': bool(cost_record <= allowed + floor), 'cost_ratio': float(ratio),
@@ -413,7 +418,9 @@ def _choose(fitted: dict, i: int, options, tau_box, delay_box) -> tuple[_Candida
     strategy = {'fits': [k for k in ('window', 'record') if k in fitted]}
     if window is not None and whole is not None:
         w_best, r_best = _best(window), _best(whole)
-        check = _agreement(r_best, w_best)
+        # the parts agree when any structure fitted to the whole record explains the window
+        closest = min(whole.values(), key=lambda c: c.stats['relay_cost'])
+        check = _agreement(closest, w_best)
         strategy['agreement'] = check
         if check['agree']:
             strategy['chosen'] = 'record'

@@ -123,7 +123,7 @@ class FractionalModel:
 
     @classmethod
     def from_dict(cls, data: dict) -> 'FractionalModel':
-        """Build from the model JSON's element object (see ``interfaces.md``)."""
+        """Build from the model JSON's element object (see ``docs/interfaces.md``)."""
         try:
             return cls(data['num_coefficients'], data['num_orders'], data['den_coefficients'],
                        data['den_orders'], data.get('delay', 0.0))

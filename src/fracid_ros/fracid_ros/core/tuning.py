@@ -1828,7 +1828,7 @@ def _simc_seed(models, loops: LoopSettings) -> tuple:
 
 def models_from_parameters(values: dict) -> dict:
     """
-    The four elements from the ``model`` message's parameters (``interfaces.md``), as a dict
+    The four elements from the ``model`` message's parameters (``docs/interfaces.md``), as a dict
     ``{'g11.num_coefficients': [...], ..., 'g22.delay': L}`` (other keys are ignored).
     """
     out = {}
