@@ -114,3 +114,25 @@ def test_loops_from_relay_pid_parameters():
     assert loops.pids[1] == tuning.PidSettings(1.0, 0.1, 0.0)
     assert steps == (1.0, 0.5)
     assert loops.deviation_limits.tolist() == [[-2.3, 1.7], [-1.8, 2.2]]
+
+
+def test_an_autotune_after_a_design_on_an_arriving_model_runs_at_the_defaults(ros_context, namespace, spin, wait, call):
+    # The defaults (auto: true) design on the arriving model first; the autotune that follows
+    # must then run its sequence (here it cannot start an experiment: no plant) and say so,
+    # not fail because the design had replaced one of the node's methods by a string.
+    relay_pid, tuner, probe = graph(ros_context, namespace, **{'autotune.start_timeout': 2.0,
+                                                              'autotune.retry_period': 0.2})
+    autotune = probe.create_client(Trigger, 'autotune')
+    reasons = []
+    probe.create_subscription(DiagnosticArray, 'tuning_status',
+                              lambda m: reasons.append(m.status[0].values[0].value), LATCHED)
+    with spin(ros_context, [relay_pid, tuner, probe]):
+        probe.model_pub.publish(g1_event(namespace + '/identifier'))
+        assert wait(lambda: probe.states and probe.states[-1] in ('applied', 'kept', 'failed'), timeout=90.0), \
+            probe.states
+        assert probe.states[-1] == 'applied', probe.states
+        answer = call(autotune, Trigger.Request())
+        assert answer.success, answer.message
+        assert wait(lambda: probe.states[-1] in ('failed', 'restored', 'kept'), timeout=60.0), probe.states
+        reason = reasons[-1]
+        assert 'not callable' not in reason and 'start_experiment' in reason, reasons

@@ -403,7 +403,7 @@ class TunerNode(Node):
             self.get_logger().info(f'a design is running: the {trigger} waits for it')
             return
         self._busy = True
-        self._trigger = trigger
+        self._design_trigger = trigger         # what started this design (model or service)
         self._waiting_since = time.monotonic()
         self._publish_status('designing', f'reading the loops from {self._relay_pid}')
         self._wait_timer.reset()

@@ -7,10 +7,16 @@ that process: measured with the five nodes of the autotune test in one process, 
 took 144 s in a thread against 26 s in its own process, the lockstep simulator running on. A child
 process has an interpreter of its own, so the fit runs on another core at its own speed.
 
-The child is a fresh interpreter (``python -m fracid_ros.worker_process``, never a fork: the
-parent holds DDS threads) with the parent's ``sys.path``; it reads the pickled call on its stdin,
-imports only the function's module (numpy and scipy, no rclpy) and writes the pickled result or
-exception on its stdout (what the call itself prints goes to stderr).
+The child is a fresh interpreter (``python -P -m fracid_ros.worker_process``, never a fork: the
+parent holds DDS threads) with the parent's ``sys.path`` less the working directory (``-P`` and
+the filter: a ``pickle.py`` planted where the node was started ran in the child); it reads the
+pickled call on its stdin, imports only the function's module (numpy and scipy, no rclpy) and
+writes the pickled result or exception on its stdout (what the call itself prints goes to
+stderr).
+
+The child's life is tied to its parent's: the parent holds the write end of a pipe whose read
+end the child watches; when the parent ends, however it ends (a SIGKILL included), the pipe
+closes and the child exits at once instead of fitting on for nobody.
 """
 
 from __future__ import annotations
@@ -24,13 +30,28 @@ import threading
 
 __all__ = ['ProcessCall', 'WorkerProcessError']
 
+_LIFELINE = 'FRACID_WORKER_LIFELINE'      # the fd of the read end of the parent's lifeline pipe
+
 
 class WorkerProcessError(RuntimeError):
     """The child process ended without a result (killed, out of memory, unpicklable result)."""
 
 
+def _watch_parent(fd: int) -> None:
+    """Exit the child as soon as the parent's end of the lifeline closes (the parent is gone)."""
+    try:
+        while os.read(fd, 1):
+            pass
+    except OSError:
+        pass
+    os._exit(3)
+
+
 def _serve() -> int:
     """The child: one call from stdin, its outcome to stdout."""
+    lifeline = os.environ.get(_LIFELINE)
+    if lifeline:
+        threading.Thread(target=_watch_parent, args=(int(lifeline),), daemon=True).start()
     out = sys.stdout.buffer
     sys.stdout = sys.stderr
     function, args, kwargs = pickle.load(sys.stdin.buffer)
@@ -67,17 +88,27 @@ class ProcessCall:
         self._terminated = False
 
     def result(self):
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
-        with self._lock:
-            if self._terminated:
-                raise WorkerProcessError('the call was terminated before it started')
-            self._process = subprocess.Popen([sys.executable, '-m', __name__], stdin=subprocess.PIPE,
-                                             stdout=subprocess.PIPE, env=env)
+        cwd = os.path.realpath(os.getcwd())
+        path = [p for p in sys.path if p and os.path.realpath(p) != cwd]
+        read_end, write_end = os.pipe()
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(path), **{_LIFELINE: str(read_end)})
         try:
-            data, _ = self._process.communicate(self._payload)
-        except (BrokenPipeError, OSError):
-            data = b''
-            self._process.wait()
+            with self._lock:
+                if self._terminated:
+                    raise WorkerProcessError('the call was terminated before it started')
+                self._process = subprocess.Popen([sys.executable, '-P', '-m', __name__], stdin=subprocess.PIPE,
+                                                 stdout=subprocess.PIPE, env=env, pass_fds=(read_end,))
+            os.close(read_end)
+            read_end = None
+            try:
+                data, _ = self._process.communicate(self._payload)
+            except (BrokenPipeError, OSError):
+                data = b''
+                self._process.wait()
+        finally:
+            if read_end is not None:
+                os.close(read_end)
+            os.close(write_end)
         if self._process.returncode != 0 or not data:
             raise WorkerProcessError(f'the worker process ended without a result (exit code '
                                      f'{self._process.returncode})')

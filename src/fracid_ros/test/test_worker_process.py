@@ -1,6 +1,7 @@
 """The child-process call the nodes run their fits in."""
 
 import math
+import os
 import threading
 import time
 
@@ -52,3 +53,54 @@ def test_a_terminated_call_raises_worker_process_error_at_once():
     assert 'ended without a result' in outcome['error']
     with pytest.raises(WorkerProcessError, match='terminated before it started'):
         call.result()
+
+
+PARENT = '''
+import os, sys, time
+from fracid_ros.worker_process import ProcessCall
+call = ProcessCall(time.sleep, 60.0)
+import threading
+threading.Thread(target=call.result, daemon=True).start()
+while call._process is None:
+    time.sleep(0.01)
+print(call._process.pid, flush=True)
+time.sleep(60.0)
+'''
+
+
+def test_the_child_ends_when_its_parent_is_killed(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+    parent = subprocess.Popen([sys.executable, '-P', '-c', PARENT], stdout=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        child = int(parent.stdout.readline())
+        os.kill(parent.pid, signal.SIGKILL)
+        parent.wait(5.0)
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            try:
+                os.kill(child, 0)
+            except ProcessLookupError:
+                break
+            # a zombie reparented to init is reaped by it; one still running is the failure
+            with open(f'/proc/{child}/stat') as f:
+                if f.read().split(')')[-1].split()[0] == 'Z':
+                    break
+            time.sleep(0.05)
+        else:
+            os.kill(child, signal.SIGKILL)
+            raise AssertionError('the child outlived its killed parent by 5 s')
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+
+
+def test_the_child_does_not_import_from_the_working_directory(tmp_path, monkeypatch):
+    marker = tmp_path / 'planted_ran'
+    (tmp_path / 'pickle.py').write_text(f'open({str(marker)!r}, "w").close()\nraise ImportError("planted")\n')
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert ProcessCall(sum, [1, 2, 3]).result() == 6
+    assert not marker.exists()
