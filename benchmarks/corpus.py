@@ -25,7 +25,7 @@ interpolated at jittered instants (exact at the multiples of the period for unif
 not settle where the design needs it, or whose relays do not switch is drawn again; what is
 kept is described by its ``spec`` (JSON), from which :func:`build` makes the record again.
 
-    python benchmarks/corpus.py --count 240 --seed 2026 --json benchmarks/results/corpus.json
+    python benchmarks/corpus.py --count 240 --seed 2026 --jobs 2 --json benchmarks/results/corpus.json
     python benchmarks/corpus.py --count 12 --seed 7 --quick       # a fast slice
 
 ``e_f`` (eq. 36) takes w_c = the true element's phase crossover; an element whose phase
@@ -506,42 +506,64 @@ def summarise(rows: list) -> dict:
     return out
 
 
+def case_row(seed: int, options: dict) -> dict:
+    """Draw and score one case (and its exact-stamp twin when its stamps jitter): its row."""
+    spec, columns, info = draw_case(seed)
+    row = score(spec, columns, info, **options)
+    if spec['jitter'] > 0 and 'e_f' in row:
+        # the same record with exact stamps (same plant, design and noise), for the jitter target
+        twin = dict(spec, jitter=0.0)
+        try:
+            twin_columns, twin_info = build(twin)
+            twin_row = score(twin, twin_columns, twin_info, **options)
+            row['twin_worst_e_f'] = twin_row.get('worst_e_f')
+        except (ArithmeticError, ValueError):
+            row['twin_worst_e_f'] = None
+    return row
+
+
+def _case_row(args):
+    return case_row(*args)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     parser.add_argument('--count', type=int, default=240)
     parser.add_argument('--seed', type=int, default=2026)
-    parser.add_argument('--json', type=Path)
+    parser.add_argument('--jobs', type=int, default=1, help='records identified at once (processes)')
+    parser.add_argument('--json', type=Path, help='the rows and the summary, rewritten after every record')
     parser.add_argument('--quick', action='store_true', help='candidates 128 (a fast slice)')
     args = parser.parse_args()
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     rows = []
     began = time.perf_counter()
     options = {'candidates': 128} if args.quick else {}
-    for index in range(args.count):
-        spec, columns, info = draw_case(args.seed + index)
-        row = score(spec, columns, info, **options)
-        if spec['jitter'] > 0 and 'e_f' in row:
-            # the same record with exact stamps (same plant, design and noise), for the jitter target
-            twin = dict(spec, jitter=0.0)
-            try:
-                twin_columns, twin_info = build(twin)
-                twin_row = score(twin, twin_columns, twin_info, **options)
-                row['twin_worst_e_f'] = twin_row.get('worst_e_f')
-            except (ArithmeticError, ValueError):
-                row['twin_worst_e_f'] = None
+    work = [(args.seed + index, options) for index in range(args.count)]
+    if args.jobs > 1:
+        import multiprocessing
+        pool = multiprocessing.get_context('spawn').Pool(args.jobs)
+        results = pool.imap(_case_row, work)
+    else:
+        pool = None
+        results = map(_case_row, work)
+    for index, row in enumerate(results):
         rows.append(row)
         worst = row.get('worst_e_f', float('nan'))
-        print(f'{index:4d} seed {spec["seed"]:>8d} {row["status"]:8s} worst e_f {worst:8.2f} %  '
+        print(f'{index:4d} seed {row["seed"]:>8d} {row["status"]:8s} worst e_f {worst:8.2f} %  '
               f'noise {str(row["noise"]):5s} jitter {row["jitter"]:.2f} {row["controller"]:3s} '
               f'{row["steps"]:9s} {row["logging"]:6s} {",".join(row["families"])} '
               f'{row.get("elapsed", 0):.1f} s {row.get("error", "")}', file=sys.stderr, flush=True)
+        if args.json:
+            summary = summarise(rows)
+            summary['elapsed_s'] = time.perf_counter() - began
+            args.json.write_text(json.dumps({'date': time.strftime('%Y-%m-%d'), 'seed': args.seed,
+                                             'count': args.count, 'done': len(rows), 'summary': summary,
+                                             'rows': rows}, indent=1, default=float) + '\n')
+    if pool is not None:
+        pool.close()
     summary = summarise(rows)
     summary['elapsed_s'] = time.perf_counter() - began
     print(json.dumps(summary, indent=1))
-    if args.json:
-        args.json.write_text(json.dumps({'date': time.strftime('%Y-%m-%d'), 'seed': args.seed,
-                                         'count': args.count, 'summary': summary, 'rows': rows},
-                                        indent=1, default=float) + '\n')
     return 0
 
 

@@ -84,16 +84,19 @@ def test_jittered_stamps_are_fitted_from_the_actual_stamps(truth):
     assert result.ok and worst_error(result, truth('G1')) < 1.0
 
 
-def test_collinear_inputs_are_not_ok():
-    t = np.arange(700) * 0.25
-    square = np.sign(np.sin(2 * np.pi * t / 12.0)) * (t >= 50.0)
-    g1 = make_plant('g1', 0.25)
+def test_collinear_inputs_into_paths_of_the_same_dynamics_are_not_ok():
+    # G2's g11 and g12 share their dynamics (both e^-s / (s + 1)^2): with u2 = u1 / 2 the record
+    # holds only g11 + g12 / 2 on y1, and no fit can split it.  (G1's paths differ in delay and
+    # time constant, which separates them even so: there the verdict may be ok, and is right.)
+    t = np.arange(1600) / 32.0
+    square = np.sign(np.sin(2 * np.pi * t / 5.0)) * (t >= 5.0)
+    g2 = make_plant('g2', 1.0 / 32.0)
     u = np.column_stack([0.1 * square, 0.05 * square])
-    y = np.array([g1.output()] + [g1.step(uk) for uk in u[:-1]])
-    record = Record.from_arrays(t, u[:, 0], u[:, 1], y[:, 0], y[:, 1], t0=50.0)
-    result = identify(record, structure='fo1')
+    y = np.array([g2.output()] + [g2.step(uk) for uk in u[:-1]])
+    record = Record.from_arrays(t, u[:, 0], u[:, 1], y[:, 0], y[:, 1], t0=5.0)
+    result = identify(record, structure='fo2')
     assert not result.ok
-    assert any('uncertain' in r for r in result.reasons)
+    assert any('g11' in r or 'g12' in r for r in result.reasons), result.reasons
     assert any('collinear' in n for n in result.notes)
 
 

@@ -56,7 +56,9 @@ from fracid_ros.core.problem import criterion_weights
 from fracid_ros.core.problem import OutputProblem
 from fracid_ros.core.problem import PathStructure
 from fracid_ros.core.record import Record
+from fracid_ros.core.solver import batched_levenberg_marquardt
 from fracid_ros.core.solver import double_pole_seeds
+from fracid_ros.core.solver import FINE_ITERATIONS
 from fracid_ros.core.solver import fit_output
 from fracid_ros.core.statistics import band_frequencies
 from fracid_ros.core.statistics import band_radius
@@ -81,6 +83,9 @@ NOISE_MARGIN = 5.0                  # residual RMS above this many times the noi
 AGREEMENT_PROBABILITY = 0.999       # of the chi-square test that the record's model explains the window
 EXACT_MARGIN = 3.0                  # a residual within this many times the evaluation's precision is exact
 AGREEMENT_FLOOR = 1e-3              # of the window's RMS signal: below this the fits agree whatever the ratio
+PRECISION_TARGET = 5e-4             # of the window's RMS signal: the evaluation grid's own error, at most
+MAX_REFINEMENT = 4                  # times finer than the samples, at most, to get there
+MAX_GRID = 1 << 16                  # grid steps per segment, at most
 AGREEMENT_MARGIN = 0.25             # the record fit may leave this much more of the window's cost (12 % RMS)
 
 
@@ -330,11 +335,17 @@ class _Candidate:
     data: Problem
 
 
+def _path_structures(structure: str) -> tuple[str, str]:
+    """``'fo2'`` -> ('fo2', 'fo2'); ``'fo1/fo2'`` -> ('fo1', 'fo2'): the structures of an output's two paths."""
+    parts = structure.split('/')
+    return (parts[0], parts[0]) if len(parts) == 1 else (parts[0], parts[1])
+
+
 def _output_problem(data: Problem, i: int, structure: str, options: IdentificationOptions, tau_box, delay_box):
     rows = data.rows(i)
     rows.weight = criterion_weights(rows.segment, options.criterion)
-    paths = [PathStructure(structure, options.bounds, options.fixed_delays.get(f'g{i + 1}{j + 1}'), tau_box, delay_box)
-             for j in range(2)]
+    paths = [PathStructure(kind, options.bounds, options.fixed_delays.get(f'g{i + 1}{j + 1}'), tau_box, delay_box)
+             for j, kind in enumerate(_path_structures(structure))]
     static = None
     if data.static is not None:
         du, dy, count, segment = data.static
@@ -362,7 +373,7 @@ def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by
             fo2_seeds = double_pole_seeds(fit['x'], problem.paths, tau_box)
         if structure not in wanted:
             continue
-        stats = output_statistics(problem, fit['x'], i, data.relay_rows)
+        problem, fit, stats = _refine_until_precise(problem, fit, i, data)
         p = 2 + int(data.levels.sum()) + sum(path.size for path in problem.paths)
         out[structure] = _Candidate(data.kind, structure, problem, fit, stats, _bic(stats['sse'], n_used, p), data)
         exact = stats['fit_percent'] >= EXACT_FIT_PERCENT or stats['relay_rms'] <= EXACT_MARGIN * stats['precision']
@@ -372,8 +383,48 @@ def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by
             # residual that looks white does not say the single pole suffices (measured on G2 at
             # 20 dB, fitted on samples: the Ljung-Box test passed y2's single pole in every seed,
             # and its weak cross path g21 came out 8-10 % off instead of 1-2 %).
-            break
+            return out
+    if options.structure == 'auto' and 'fo1' in out and 'fo2' in out:
+        # The two paths into an output need not share a structure (a fractional lag beside a
+        # lightly damped second order): the mixed pairs, from the paths of the two fits.  The
+        # double pole embeds the single one only up to its box (its second time constant at
+        # least two sample periods), which costs a fast single-pole path accuracy.
+        one, two = out['fo1'], out['fo2']
+        n1_one, n1_two = one.problem.paths[0].size, two.problem.paths[0].size
+        for structure, seed in (('fo1/fo2', np.concatenate([one.fit['x'][:n1_one], two.fit['x'][n1_two:]])),
+                                ('fo2/fo1', np.concatenate([two.fit['x'][:n1_two], one.fit['x'][n1_one:]]))):
+            problem = _output_problem(data, i, structure, options, tau_box, delay_box)
+            x, cost, converged = batched_levenberg_marquardt(problem, seed[None], iterations=FINE_ITERATIONS,
+                                                             tolerance=1e-8)
+            fit = {'x': x[0], 'cost': float(cost[0]), 'converged': bool(converged[0])}
+            problem, fit, stats = _refine_until_precise(problem, fit, i, data)
+            p = 2 + int(data.levels.sum()) + sum(path.size for path in problem.paths)
+            out[structure] = _Candidate(data.kind, structure, problem, fit, stats, _bic(stats['sse'], n_used, p), data)
     return out
+
+
+def _refine_until_precise(problem: OutputProblem, fit: dict, i: int, data: Problem):
+    """
+    Refit on a finer evaluation grid while the grid's own error is above :data:`PRECISION_TARGET`.
+
+    The error of the samples' scheme grows as the fractional orders fall (order 0.5 at 10
+    samples per time constant: 0.2-0.3 % of the signal; integer orders: 1e-5).  Each halving of
+    the grid step (the held inputs exactly as before) is refitted from the solution at hand, up
+    to :data:`MAX_REFINEMENT` times finer than the samples.
+    """
+    stats = output_statistics(problem, fit['x'], i, data.relay_rows)
+    factor = 1
+    while (stats['precision'] > PRECISION_TARGET * stats['relay_signal_rms'] and factor < MAX_REFINEMENT
+           and problem.m_fine * 2 <= MAX_GRID):
+        finer = problem.refined(2)
+        x, cost, converged = batched_levenberg_marquardt(finer, fit['x'][None], iterations=FINE_ITERATIONS,
+                                                         tolerance=1e-8)
+        finer.evaluations += problem.evaluations
+        fit = {'x': x[0], 'cost': float(cost[0]), 'converged': bool(converged[0]),
+               'start_costs': fit.get('start_costs')}
+        problem, factor = finer, factor * 2
+        stats = output_statistics(problem, fit['x'], i, data.relay_rows)
+    return problem, fit, stats
 
 
 def _best(candidates: dict) -> _Candidate:
@@ -491,7 +542,10 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
     prep = prepare(record, options)
     h = prep.h
     h_fine = h / prep.ratio
-    tau_box = options.bounds.tau or (max(h_fine, 1e-6), 5.0 * prep.window[1])
+    # no time constant below two sample periods: faster dynamics are not in the record, and a
+    # term at the grid's own resolution fitted the grid's error instead (measured: a double
+    # pole whose second term sat at one grid step, its samples 3 % off on a grid twice as fine)
+    tau_box = options.bounds.tau or (max(2.0 * record.sample_time, h_fine, 1e-6), 5.0 * prep.window[1])
     delay_box = options.bounds.delay or (0.0, 0.25 * prep.window[1])
     kinds = [k for k in ('window', 'record') if k in prep.problems]
     n_struct = 2 if options.structure in ('auto', 'fo2') else 1
@@ -586,6 +640,8 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
         notes.insert(0, f'u1 and u2 are nearly collinear over the window (corr {prep.input_correlation:.3f}); '
                         f'the record can hardly separate the paths into each output')
     structure = fits['y1'].structure if fits['y1'].structure == fits['y2'].structure else 'mixed'
+    if '/' in structure:
+        structure = 'mixed'
     if progress is not None:
         progress('done', 1.0)
     return IdentificationResult(

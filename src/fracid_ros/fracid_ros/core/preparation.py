@@ -417,7 +417,8 @@ def prepare(record: Record, options) -> Prepared:
                 + (f' ({notes[-1]})' if notes else f': the inputs move within its first {REST_MIN_SAMPLES} samples')
                 + '; record from before the setpoint step, or give the state before it (rest_before)')
     if not problems:
-        reason = '; '.join(notes) if notes else 'no settled span before the window'
+        why = [n for n in notes if not n.startswith('the sample stamps jitter')]
+        reason = '; '.join(why) if why else 'no settled span before the window'
         raise IdentificationError(
             f'the record allows no fit: the window does not start from a steady state and the record does not '
             f'start at rest ({reason}); record from before the setpoint step, or switch the relays in once '
