@@ -28,6 +28,10 @@ kept is described by its ``spec`` (JSON), from which :func:`build` makes the rec
     python benchmarks/corpus.py --count 240 --seed 2026 --jobs 2 --json benchmarks/results/corpus.json
     python benchmarks/corpus.py --count 12 --seed 7 --quick       # a fast slice
 
+A record that begins at the setpoint step is identified twice: as it is, and with the rest before
+it given (``rest_before``, as a user who started logging at the step knows it); its accuracy
+counts the second.
+
 ``e_f`` (eq. 36) takes w_c = the true element's phase crossover; an element whose phase
 never reaches -180 deg (no delay, low order) takes the frequency where its gain has fallen to
 a tenth, and no w_c exceeds half the Nyquist frequency (nothing above it is in a record).
@@ -460,6 +464,11 @@ def score(spec: dict, columns: dict, info: dict, **options) -> dict:
     out['e_f'] = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in ELEMENTS}
     out['gain_error'] = {g: static_gain_error(result.models[g], info['truth'][g]) for g in ELEMENTS}
     out['worst_e_f'] = max(out['e_f'].values())
+    if spec['logging'] == 'at' and spec['steps'] != 'none':
+        # The record begins at the step: a user who knows the rest before it says so.
+        told = identify(record, window=info['window'], rest_before=(0.0, 0.0, 0.0, 0.0), **options)
+        out['told'] = {'ok': bool(told.ok), 'worst_e_f': max(frequency_error(told.models[g], info['truth'][g],
+                                                                             info['w_c'][g]) for g in ELEMENTS)}
     bands = getattr(result, 'uncertainty', None)
     if bands:
         out['band'] = {}
@@ -478,6 +487,9 @@ def summarise(rows: list) -> dict:
     scored = [r for r in rows if 'e_f' in r]
     ok = [r for r in scored if r['ok']]
     clean = [r for r in scored if r['noise'] is None and abs(r['input_correlation']) <= 0.9]
+    for r in clean:
+        if 'told' in r:
+            r['accuracy_e_f'] = r['told']['worst_e_f']
     clean_unfitted = [r for r in rows if 'e_f' not in r and r['noise'] is None and abs(r['input_correlation']) <= 0.9]
     noisy20 = [r for r in scored if r['noise'] == 20.0]
     out = {
@@ -485,8 +497,9 @@ def summarise(rows: list) -> dict:
         'refused_with_model': len(scored) - len(ok), 'refused_without_model': len(rows) - len(scored) - len(crashed),
         'ok_worse_than_10': sum(1 for r in ok if r['worst_e_f'] > 10.0),
         'clean_separable': len(clean) + len(clean_unfitted), 'clean_separable_unfitted': len(clean_unfitted),
-        'clean_within_1': sum(1 for r in clean if r['worst_e_f'] <= 1.0),
-        'clean_within_5': sum(1 for r in clean if r['worst_e_f'] <= 5.0),
+        'clean_within_1': sum(1 for r in clean if r.get('accuracy_e_f', r['worst_e_f']) <= 1.0),
+        'clean_within_5': sum(1 for r in clean if r.get('accuracy_e_f', r['worst_e_f']) <= 5.0),
+        'ok_told_worse_than_10': sum(1 for r in scored if r.get('told', {}).get('ok') and r['told']['worst_e_f'] > 10),
         'median_worst_20db': float(np.median([r['worst_e_f'] for r in noisy20])) if noisy20 else None,
         'records_20db': len(noisy20),
     }

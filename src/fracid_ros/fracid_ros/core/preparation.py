@@ -406,6 +406,20 @@ def prepare(record: Record, options) -> Prepared:
                 # is uncertain, so the input level before the record is fitted too
                 free_input = bool(np.any(np.ptp(record.u[:rest], axis=0) > 1e-9 * (1.0 + np.abs(u_rest))))
         first = float(record.t[0])
+        if not rest and rest_before is None:
+            # No rest at the start (logging began at or after a step): the earliest steady level
+            # the record passes through before the window's own span is a rest too, and the
+            # record from there (the next steps' transients, the later levels) carries what the
+            # window does not.
+            level = _earliest_level(record, start - pre_span if pre_span > 0 else start)
+            if level is not None:
+                lo, hi = level
+                inside = (t >= lo) & (t < hi)
+                u_rest, y_rest = record.u[inside].mean(axis=0), record.y[inside].mean(axis=0)
+                free_input = bool(np.any(np.ptp(record.u[inside], axis=0) > 1e-9 * (1.0 + np.abs(u_rest))))
+                first, rest = lo, int(inside.sum())
+                notes.append(f'the record is fitted from its earliest steady level ({lo:.6g} s to {hi:.6g} s) as '
+                             f'from a rest')
         if rest:
             problem = _record_problem(record, options, start, length, m_window, h, ratio, first, u_rest, y_rest,
                                       free, problems.get('window'), u_ss, y_ss, pre_span, free_input)
@@ -424,6 +438,20 @@ def prepare(record: Record, options) -> Prepared:
             f'start at rest ({reason}); record from before the setpoint step, or switch the relays in once '
             f'the loops have settled')
     return Prepared(h, ratio, (start, length), m_window, problems, corr, (u_ss, y_ss), notes, rest, settled)
+
+
+def _earliest_level(record: Record, before: float) -> tuple[float, float] | None:
+    """The earliest steady span (``steady_spans``) that ends a transient before ``before`` (s), or None."""
+    t = record.t
+    spans = steady_spans(record, float(t[0]), before, skip_initial=False)
+    ts = record.sample_time
+    for lo, hi in spans:
+        # a transient must follow it before `before`: the inputs move between its end and then
+        after = (t >= hi) & (t < before - 1e-9 * ts)
+        if after.sum() >= REST_MIN_SAMPLES and np.any(np.ptp(record.u[after], axis=0)
+                                                     > 0.01 * np.ptp(record.u, axis=0) + 1e-12):
+            return lo, hi
+    return None
 
 
 def _fmt(values) -> str:
@@ -452,7 +480,7 @@ def _record_problem(record, options, start, length, m_window, h, ratio, first, u
     offset = int(math.floor((start - first) / h + 1e-9))
     seg_start = start - offset * h
     m = offset + m_window
-    spans = steady_spans(record, float(t[0]), start)
+    spans = steady_spans(record, first, start)
     if m <= max(TRANSIENT_BLOCKS * m_window, RECORD_BLOCKS) or window_problem is None:
         seg = _segment(record, 'record', seg_start, start + length - seg_start, m * ratio, h / ratio, u_rest, y_rest,
                        window, free, free_input)

@@ -474,7 +474,11 @@ class OutputProblem:
             finite = np.all(np.isfinite(gram), axis=(1, 2)) & np.all(np.isfinite(rhs), axis=1)
             coef = np.zeros(rhs.shape)
             if finite.any():
-                coef[finite] = np.linalg.solve(gram[finite] + reg[finite], rhs[finite][:, :, None])[:, :, 0]
+                try:
+                    coef[finite] = np.linalg.solve(gram[finite] + reg[finite], rhs[finite][:, :, None])[:, :, 0]
+                except np.linalg.LinAlgError:
+                    coef[finite] = np.stack([np.linalg.lstsq(g, r, rcond=None)[0]
+                                             for g, r in zip(gram[finite] + reg[finite], rhs[finite])])
             res = self.wy - np.einsum('pc,pcr->pr', coef, a)
         bad = ~finite | ~np.all(np.isfinite(res), -1)
         res[bad] = 1e6 * (np.abs(self.wy).max() + 1.0)

@@ -64,11 +64,23 @@ def _residuals_and_jacobian(problem: OutputProblem, x: np.ndarray) -> tuple:
                                                  np.einsum('sc,sckr->skr', kk[:, q:], d2)], axis=1))   # (s, n, R)
         gram = a @ np.swapaxes(a, 1, 2)
         reg = 1e-13 * np.maximum(np.einsum('sii->si', gram), 1e-300)[:, :, None] * np.eye(a.shape[1])
-        coef = np.linalg.solve(gram + reg, a @ np.swapaxes(cols, 1, 2))         # (s, C, n)
+        rhs = a @ np.swapaxes(cols, 1, 2)
+        good = np.all(np.isfinite(gram), axis=(1, 2)) & np.all(np.isfinite(rhs), axis=(1, 2))
+        coef = np.zeros(rhs.shape)
+        if good.any():
+            coef[good] = _solve_batch_matrix(gram[good] + reg[good], rhs[good])   # (s, C, n)
         jac = cols - np.swapaxes(coef, 1, 2) @ a
     bad = ~np.all(np.isfinite(jac), axis=(1, 2))
     jac[bad] = 0.0
     return res, jac
+
+
+def _solve_batch_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve a batch of small systems with several right-hand sides; least squares where singular."""
+    try:
+        return np.linalg.solve(a, b)
+    except np.linalg.LinAlgError:
+        return np.stack([np.linalg.lstsq(ak, bk, rcond=None)[0] for ak, bk in zip(a, b)])
 
 
 def _solve_batch(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -180,7 +180,10 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
     y_relay = problem.target[relay_rows][relay_mask]
     rms_relay = float(np.sqrt(np.mean((y_relay - y_relay.mean()) ** 2))) if y_relay.size else 0.0
     scale = np.maximum(np.linalg.norm(a, axis=0), 1e-300)
-    cond = float(np.linalg.cond(a / scale))
+    try:
+        cond = float(np.linalg.cond(a / scale)) if np.all(np.isfinite(a)) else math.inf
+    except np.linalg.LinAlgError:
+        cond = math.inf
     precision = max(RESIDUAL_FLOOR * rms_relay, discretisation_error(problem, x, k))
     floor = precision
     relay_rms = float(np.sqrt(np.mean(relay_resid ** 2))) if relay_resid.size else 0.0
