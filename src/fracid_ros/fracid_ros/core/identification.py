@@ -368,7 +368,9 @@ def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by
         seeds = list(seeds_by_structure.get(structure, []))
         if structure == 'fo2':
             seeds = fo2_seeds + seeds
-        fit = fit_output(problem, options, label, seeds=seeds, stage=stage_for(structure))
+        # the record's relay window, searched with more weight if the transient swamps it
+        emphasis = data.relay_rows if data.kind == 'record' else None
+        fit = fit_output(problem, options, label, seeds=seeds, stage=stage_for(structure), emphasis=emphasis)
         if structure == 'fo1':
             fo2_seeds = double_pole_seeds(fit['x'], problem.paths, tau_box)
         if structure not in wanted:

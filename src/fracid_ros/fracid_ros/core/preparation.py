@@ -49,6 +49,8 @@ NOISY = 1e-3                # (on a record whose sample-to-sample noise is below
 STEADY_TOLERANCE = 0.001    # a steady span's signals stay within this fraction of their excursion
 STEADY_MIN_SAMPLES = 20     # and hold at least this many samples (and 5 % of the span searched)
 STEADY_DRIFT = 1e-4         # and drift by less than this fraction of the excursion
+STEADY_CHANGE_DRIFT = 1e-3  # and than this fraction of the level's change
+JITTER_OVERSAMPLE = 8       # grid steps per sample period, at least, on a record whose stamps jitter
 STATIC_WEIGHT = 0.25        # residual weight of a steady span's static row per root of its samples
 
 
@@ -204,9 +206,19 @@ def steady_spans(record: Record, t_from: float, t_until: float, skip_initial: bo
         # Flat, not creeping: the two halves' means agree to STEADY_DRIFT of the excursion (a
         # slow tail still 0.1 % from its level is a static equation 0.1 % wrong, which on
         # noise-free data is all the residual there is).
+        # The drift is also measured against the level's own change (the larger of the two
+        # inputs', of the two outputs'): a PID's derivative kick at the step made an input's
+        # range 150 times its change, and a span whose input still crept by 0.7 % of that
+        # change passed as steady (measured on a strongly coupled record of fractional lags, PID
+        # loops: its static equation was 1.7 % off for the true model, and the record fit took
+        # a minimum with a cross path 100 % wrong).  G1's and the TRMS's steady spans drift by
+        # 7e-4 and 2e-4 of their change at most.
         half = (hi - lo) // 2
         drift = np.abs(z[lo + half:hi].mean(axis=0) - z[lo:lo + half].mean(axis=0))
-        flat = np.all(drift <= STEADY_DRIFT * np.ptp(z, axis=0) + 3.0 * noise / math.sqrt(max(half, 1)) + 1e-12)
+        change = np.abs(z[lo:hi].mean(axis=0) - z[0])
+        scale = np.minimum(STEADY_DRIFT * np.ptp(z, axis=0),
+                           STEADY_CHANGE_DRIFT * np.repeat([change[:2].max(), change[2:].max()], 2))
+        flat = np.all(drift <= scale + 3.0 * noise / math.sqrt(max(half, 1)) + 1e-12)
         moved = np.any(np.abs(z[lo:hi, :2].mean(axis=0) - z[0, :2]) > tol[:2])
         if flat and (moved or not skip_initial):
             spans.append((float(ts[lo]), float(ts[hi - 1]) + record.sample_time))
@@ -351,6 +363,14 @@ def prepare(record: Record, options) -> Prepared:
         ratio = max(1, options.oversample)
     else:
         ratio = 1 if h <= ts * (1 + 1e-9) else 1 << int(math.ceil(math.log2(h / ts - 1e-9)))
+        if record.stamp_jitter > STAMP_JITTER_NOTE:
+            # A held input that switches between grid instants enters as its exact average over
+            # the grid step, which is first-order wrong in the step's width at every switch;
+            # on uniform stamps every switch is on the grid.  Measured on a noise-free record
+            # with 5 % jitter: worst e_f 1.7 % on the samples' grid, 0.65 % at 4 times finer,
+            # 0.02 % at 8 (0.04 % for the same record with exact stamps); the fit takes 3.5 times
+            # as long.
+            ratio = max(ratio, JITTER_OVERSAMPLE)
     win = (t >= start) & (t < start + length)
     pre_span, settled, why = _pre_window(record, start, length, h, options.steady_window)
     if why:

@@ -557,13 +557,34 @@ class OutputProblem:
         weight = np.bincount(inverse, self.rows.weight[used]) / count
         time = np.bincount(inverse, self.rows.time[used]) / count
         seg = uniq // (grid // factor + 1)
-        full = count >= max(1, factor // 2)
+        # cells at least half full (a grid finer than the samples holds fewer than `factor` per cell)
+        full = count >= max(1, int(count.max()) // 2)
         rows = SampleRows(seg[full], time[full], value[full], weight[full])
         # Each coarse row stands for `factor` rows: scale the static rows alike.
         static = None if self.static is None else (self.static[0], self.static[1],
                                                    self.static[2] / math.sqrt(factor), self.static[3])
         steps = self.steps if free_levels else None
         return OutputProblem(rows, inputs, self.h * factor, self.paths, static, levels, steps)
+
+    def emphasised(self, rows: np.ndarray, share: float) -> 'OutputProblem | None':
+        """
+        The same problem with ``rows`` (indices) weighted up to carry half the criterion's energy,
+        or None when they carry ``share`` of it or more already (or nothing).
+
+        Energies are taken about each part's weighted mean (the levels are free).
+        """
+        w = self.weights[:len(self.rows)]
+        mask = np.zeros(len(self.rows), bool)
+        mask[rows] = True
+        part = (w * self.rows.value)[mask]
+        part_energy = float(np.sum((part - part.mean()) ** 2)) if part.size else 0.0
+        total = float(self.wy @ self.wy)
+        if part_energy <= 0.0 or part_energy >= share * total:
+            return None
+        boost = math.sqrt(max(total - part_energy, part_energy) / part_energy)
+        weight = np.where(mask, self.rows.weight * boost, self.rows.weight)
+        rows_up = SampleRows(self.rows.segment, self.rows.time, self.rows.value, weight)
+        return OutputProblem(rows_up, self.inputs, self.h, self.paths, self.static, self.levels, self.steps)
 
     def refined(self, factor: int) -> 'OutputProblem':
         """The same problem on a grid ``factor`` times finer: the held inputs repeated, the same rows."""

@@ -193,12 +193,16 @@ TRANSIENT_BLOCKS = 4     # the transient segment's blocks, at most, per block of
 RESCREEN_STARTS = 4     # starts per path when one path is re-screened against the other
 FINE_ITERATIONS = 240    # Levenberg-Marquardt iterations at full resolution
 FINE_STARTS = 3          # best coarse solutions refined at full resolution
+EMPHASIS_SHARE = 0.01       # a relay window below this share of the energy is also searched weighted up
+GLOBAL_GRID_LIMIT = 4096    # the finest grid of a repeated global phase (its memory: candidates x grid)
+EXACT_RELATIVE_COST = 1e-6   # unexplained share of the signal's energy (0.1 % RMS) taken as exact
 COARSE_ITERATIONS = 15   # Levenberg-Marquardt iterations of the global phase
 STEP_LIMIT = 0.1       # largest Levenberg-Marquardt step, as a fraction of the search box
 
 
 def fit_output(problem: OutputProblem, options, label: str,
-                seeds: list | None = None, stage: Callable[[str, float], None] | None = None) -> dict:
+               seeds: list | None = None, stage: Callable[[str, float], None] | None = None,
+               emphasis: np.ndarray | None = None) -> dict:
     """
     Global screening and coarse refinement on a coarse grid, then refinement at full resolution.
 
@@ -207,12 +211,62 @@ def fit_output(problem: OutputProblem, options, label: str,
     2. Batched Levenberg-Marquardt from the ``options.local_starts`` best distinct pairs (and the
        ``seeds``), on a grid of at most :data:`COARSE_GRID` sub-blocks.
     3. The three best coarse solutions refined on the full grid; the best is returned.
+    4. The coarse grid checked at that solution: where it leaves more of the signal unexplained
+       than the full grid does, its landscape is not the full one's near the minimum (the
+       averaged inputs are first-order wrong at every jump: a setpoint step through a PID's
+       derivative, measured on a strongly coupled record as a wrong basin taken at 8 and 4 times
+       coarser, the true one at 2), and 1-3 are repeated on a grid twice as fine, from the
+       solution found, down to the full grid (or :data:`GLOBAL_GRID_LIMIT` sub-blocks).
+
+    With ``emphasis`` (the rows of the relay window in a fit of the whole record), a window
+    that carries less than :data:`EMPHASIS_SHARE` of the criterion's energy is also searched
+    with its rows weighted up to carry as much as the rest, and that search's solution seeds
+    the full one.  The relay window separates the paths; a setpoint transient through
+    correlated inputs does not, and its energy can swamp the window's (measured: 2e6 times on a
+    strongly coupled record, whose true minimum, 0.4 wide in log tau, no start found; with the
+    window weighted up the search found it, the fit then exact on the real weights).
 
     ``stage(name, fraction)`` is called as each phase starts (fraction of this fit done).
     """
     stage = stage or (lambda name, fraction: None)
-    stage('screening', 0.0)
     factor = 1 << max(0, (-(-problem.m_fine // COARSE_GRID) - 1).bit_length())   # a power of two
+    seeds = list(seeds or [])
+    balanced = None if emphasis is None else problem.emphasised(emphasis, EMPHASIS_SHARE)
+    if balanced is not None:
+        seeds.append(_fit_on_grid(balanced, options, label, seeds, stage, factor)['x'])
+    best_fit = None
+    while True:
+        fit = _fit_on_grid(problem, options, label, seeds, stage, factor)
+        if best_fit is None or fit['cost'] < best_fit['cost']:
+            best_fit = fit
+        if (factor <= 1 or 2 * problem.m_fine > factor * GLOBAL_GRID_LIMIT
+                or not _coarse_misleads(problem, factor, best_fit)):
+            break
+        factor //= 2
+        seeds = seeds + [best_fit['x']]
+    return best_fit
+
+
+def _relative_cost(problem: OutputProblem, x: np.ndarray) -> float:
+    r1, r2 = problem.split(x[None])
+    cost = float(problem.pair_costs(problem.responses(0, r1), problem.responses(1, r2))[0, 0])
+    signal = float(problem.wy @ problem.wy)
+    return cost / signal if signal > 0 else math.inf
+
+
+def _coarse_misleads(problem: OutputProblem, factor: int, fit: dict) -> bool:
+    """Whether the grid ``factor`` times coarser sees more misfit at the fit than the full grid."""
+    fine = _relative_cost(problem, fit['x'])
+    if not math.isfinite(fine) or fine <= EXACT_RELATIVE_COST:
+        return False            # the fit is exact to the evaluation's precision: nothing to find
+    # Noise is averaged away on the coarse grid, so at a fit that leaves noise only the coarse
+    # grid sees less misfit than the full one; more means its own error dominates there.
+    return _relative_cost(problem.coarsened(factor, free_levels=True), fit['x']) > fine
+
+
+def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage, factor: int) -> dict:
+    """Steps 1-3 of :func:`fit_output` with the global phase ``factor`` times coarser."""
+    stage('screening', 0.0)
     # The global phase holds the segments' levels at their references (the rest's or the
     # steady span's mean): freeing them there moved the TRMS yaw fit to another basin (relay-window
     # fit 93 -> 82 %); the full-resolution refinement frees them.
