@@ -368,9 +368,14 @@ def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by
         seeds = list(seeds_by_structure.get(structure, []))
         if structure == 'fo2':
             seeds = fo2_seeds + seeds
-        # the record's relay window, searched with more weight if the transient swamps it
-        emphasis = data.relay_rows if data.kind == 'record' else None
-        fit = fit_output(problem, options, label, seeds=seeds, stage=stage_for(structure), emphasis=emphasis)
+        # The record's relay window is also searched with more weight if the transient swamps
+        # it, and a misleading coarse grid makes the search repeat finer; the double pole starts
+        # from the single pole's solution, which has had both (on the TRMS, both again for the
+        # double pole cost 16 s of 40 and found the same minima).
+        first = structure == structures[0]
+        emphasis = data.relay_rows if data.kind == 'record' and first else None
+        fit = fit_output(problem, options, label, seeds=seeds, stage=stage_for(structure), emphasis=emphasis,
+                         repeat=first)
         if structure == 'fo1':
             fo2_seeds = double_pole_seeds(fit['x'], problem.paths, tau_box)
         if structure not in wanted:

@@ -194,6 +194,7 @@ RESCREEN_STARTS = 4     # starts per path when one path is re-screened against t
 FINE_ITERATIONS = 240    # Levenberg-Marquardt iterations at full resolution
 FINE_STARTS = 3          # best coarse solutions refined at full resolution
 EMPHASIS_SHARE = 0.01       # a relay window below this share of the energy is also searched weighted up
+REPEAT_GAIN = 0.01          # a repeated global phase goes on while it lowers the cost by this share
 GLOBAL_GRID_LIMIT = 4096    # the finest grid of a repeated global phase (its memory: candidates x grid)
 EXACT_RELATIVE_COST = 1e-6   # unexplained share of the signal's energy (0.1 % RMS) taken as exact
 COARSE_ITERATIONS = 15   # Levenberg-Marquardt iterations of the global phase
@@ -202,7 +203,7 @@ STEP_LIMIT = 0.1       # largest Levenberg-Marquardt step, as a fraction of the 
 
 def fit_output(problem: OutputProblem, options, label: str,
                seeds: list | None = None, stage: Callable[[str, float], None] | None = None,
-               emphasis: np.ndarray | None = None) -> dict:
+               emphasis: np.ndarray | None = None, repeat: bool = True) -> dict:
     """
     Global screening and coarse refinement on a coarse grid, then refinement at full resolution.
 
@@ -226,6 +227,8 @@ def fit_output(problem: OutputProblem, options, label: str,
     strongly coupled record, whose true minimum, 0.4 wide in log tau, no start found; with the
     window weighted up the search found it, the fit then exact on the real weights).
 
+    ``repeat=False`` skips step 4 (a fit seeded from a solution that has had it).
+
     ``stage(name, fraction)`` is called as each phase starts (fraction of this fit done).
     """
     stage = stage or (lambda name, fraction: None)
@@ -237,9 +240,13 @@ def fit_output(problem: OutputProblem, options, label: str,
     best_fit = None
     while True:
         fit = _fit_on_grid(problem, options, label, seeds, stage, factor)
+        improved = best_fit is None or fit['cost'] < (1.0 - REPEAT_GAIN) * best_fit['cost']
         if best_fit is None or fit['cost'] < best_fit['cost']:
             best_fit = fit
-        if (factor <= 1 or 2 * problem.m_fine > factor * GLOBAL_GRID_LIMIT
+        # Finer while the last repetition found a better minimum (on a nonlinear plant the
+        # residual is systematic, the coarse grid sees more of it, and a finer search finds the
+        # same minimum: one repetition is spent there, not all of them).
+        if (not repeat or not improved or factor <= 1 or 2 * problem.m_fine > factor * GLOBAL_GRID_LIMIT
                 or not _coarse_misleads(problem, factor, best_fit)):
             break
         factor //= 2
