@@ -144,3 +144,59 @@ def test_double_poles_with_a_top_order_above_two_are_refused_only_when_unstable(
                       theta(1.0, 2.0, 2.0, 1.0),               # (s + 1)^2
                       theta(1.0, 2.3, 0.01, 1.0)])
     assert path.unstable(batch).tolist() == [True, False, False, True]
+
+
+def _unit_problem(value, weight=None, m=400, h=0.1):
+    from fracid_ros.core.problem import Bounds, OutputProblem, PathStructure, SampleRows
+    path = PathStructure('fo1', Bounds(), None, (0.01, 100.0), (0.0, 1.0))
+    t = h * np.arange(1, m + 1)
+    rows = SampleRows(np.zeros(m, int), t, value, np.ones(m) if weight is None else weight)
+    return OutputProblem(rows, np.ones((1, 2, m)), h, [path, path], levels=np.ones(1, bool))
+
+
+def test_a_relay_window_that_a_transient_swamps_is_weighted_up_to_carry_half_the_energy():
+    m = 400
+    value = np.concatenate([np.full(300, 10.0), 10.0 + 0.01 * np.sign(np.sin(np.arange(100)))])
+    value[:50] = np.linspace(0.0, 10.0, 50)              # a transient from rest to its level
+    window = np.arange(300, m)
+    problem = _unit_problem(value)
+    up = problem.emphasised(window, 0.01)
+    assert up is not None
+    part = (up.weights[:m] * up.rows.value)[window]
+    part_energy = np.sum((part - part.mean()) ** 2)
+    total = up.wy @ up.wy
+    assert part_energy == pytest.approx(0.5 * total, rel=0.05)
+    # rows outside the window keep their weights; a window that carries its share already is left
+    np.testing.assert_array_equal(up.rows.weight[:300], problem.rows.weight[:300])
+    assert problem.emphasised(np.arange(m), 0.01) is None
+
+
+def test_a_grid_finer_than_the_samples_coarsens_to_cells_of_several_samples():
+    # Eight grid steps per sample (jittered stamps): a coarse cell of 16 steps holds 2 samples
+    # and must keep them (a threshold of half the factor left the global phase without rows).
+    from fracid_ros.core.problem import Bounds, OutputProblem, PathStructure, SampleRows
+    path = PathStructure('fo1', Bounds(), None, (0.01, 100.0), (0.0, 1.0))
+    ts, ratio, n = 0.1, 8, 100
+    rows = SampleRows(np.zeros(n, int), ts * np.arange(1, n + 1), np.ones(n), np.ones(n))
+    problem = OutputProblem(rows, np.ones((1, 2, n * ratio)), ts / ratio, [path, path])
+    coarse = problem.coarsened(16)
+    assert len(coarse.rows) >= n // 2 - 1
+    assert np.all(np.isfinite(coarse.responses(0, np.array([[0.0, 1.0, 0.0]]))))
+
+
+def test_a_span_whose_input_still_creeps_against_its_change_is_not_steady():
+    # A derivative kick makes u1's range a hundred times its change; over the span after it u1
+    # still creeps by 0.5 % of the change: steady by the range, not by the change.
+    from fracid_ros.core.preparation import steady_spans
+    ts = 0.05
+    t = ts * np.arange(2000)
+    step = t >= 5.0
+    u1 = np.where(step, 0.1 * (1.0 - 0.3 / np.sqrt(1.0 + np.maximum(t - 5.0, 0.0))), 0.0)
+    u1[100] = 10.0                                        # the kick
+    y1 = np.where(step, 1.0, 0.0)
+    record = Record.from_arrays(t, u1, np.zeros_like(t), y1, np.zeros_like(t), t0=float(t[-1]) - 1.0)
+    assert steady_spans(record, float(t[0]), 90.0) == []
+    u_settled = np.where(step, 0.1, 0.0)
+    u_settled[100] = 10.0
+    settled = Record.from_arrays(t, u_settled, np.zeros_like(t), y1, np.zeros_like(t), t0=float(t[-1]) - 1.0)
+    assert len(steady_spans(settled, float(t[0]), 90.0)) == 1

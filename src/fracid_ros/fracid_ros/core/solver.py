@@ -9,7 +9,10 @@ on G1), so each output is fitted by:
 2. batched Levenberg-Marquardt from the best distinct pairs (and any seeds) on a coarse grid;
 3. each path re-screened against the other's refined response (the weak cross path into an
    output is found there);
-4. refinement at full resolution from the best coarse solutions and, unchanged, the seeds.
+4. refinement at full resolution from the best coarse solutions and, unchanged, the seeds;
+5. where the coarse grid misleads (it sees more misfit at the solution than the full grid),
+   1-4 again on a finer one; where a fit of the whole record has a relay window that its
+   transient swamps, 1-4 also with the window weighted up, as a seed.
 
 Deterministic for a given seed.
 """
@@ -215,9 +218,10 @@ def fit_output(problem: OutputProblem, options, label: str,
     4. The coarse grid checked at that solution: where it leaves more of the signal unexplained
        than the full grid does, its landscape is not the full one's near the minimum (the
        averaged inputs are first-order wrong at every jump: a setpoint step through a PID's
-       derivative, measured on a strongly coupled record as a wrong basin taken at 8 and 4 times
-       coarser, the true one at 2), and 1-3 are repeated on a grid twice as fine, from the
-       solution found, down to the full grid (or :data:`GLOBAL_GRID_LIMIT` sub-blocks).
+       derivative; measured on a strongly coupled record, the minimum found 8 times coarser cost
+       70 times the one found 2 times coarser), 1-3 are repeated on a grid twice as fine, from
+       the solution found, while that finds a lower minimum, down to the full grid (or
+       :data:`GLOBAL_GRID_LIMIT` sub-blocks).
 
     With ``emphasis`` (the rows of the relay window in a fit of the whole record), a window
     that carries less than :data:`EMPHASIS_SHARE` of the criterion's energy is also searched
