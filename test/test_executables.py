@@ -295,7 +295,10 @@ class Rig(Node):
         self.sent.append((time.monotonic(), k))
         self.command_pub.publish(Float64MultiArray(data=[float(k), -float(k)]))
 
-    def start(self, period=0.005, t0_sample=20):
+    def start(self, period=0.005, t0_sample=200):
+        # t0 a second after the first sample: discovery is not symmetric, so the recorder may
+        # match the state publisher later than the rig sees its subscription, and the samples
+        # before that are not delivered; the pre-window (2 s = 8 samples) must still be there.
         def loop():
             k = 0
             while not self._stop.is_set():
@@ -327,12 +330,15 @@ def test_sigint_while_recording_closes_the_bag_with_every_message_received(
             recorder = Process('recorder', [
                 '--ros-args', '-r', f'__ns:={namespace}', '-p', 'samples:=1048576',
                 '-p', 'pre_window:=2.0', '-p', f'bag_directory:={bags}'], env, tmp_path)
-            assert wait(rig.matched, 30.0), recorder.tail()
-            rig.start()
-            assert wait(lambda: bags.exists() and any(bags.iterdir()), 10.0), recorder.tail()
-            time.sleep(rng.uniform(0.0, 1.5))
-            recorder.interrupt()
-            rig.stop()
+            try:
+                assert wait(rig.matched, 30.0), recorder.tail()
+                rig.start()
+                assert wait(lambda: bags.exists() and any(bags.iterdir()), 10.0), \
+                    recorder.tail()
+                time.sleep(rng.uniform(0.0, 1.5))
+                recorder.interrupt()
+            finally:
+                rig.stop()
             code = recorder.finish()
         assert code == 0, recorder.tail()
         (bag,) = list(bags.iterdir())
