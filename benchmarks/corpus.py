@@ -345,8 +345,14 @@ def simulate(spec: dict, noise_std=None, tables=None) -> dict:
             'heights': [r.height for r in relays], 'tables': tables}
 
 
-def _check(spec: dict, run: dict) -> None:
-    """Refuse draws the design cannot use (the loops must settle before t0, relays must switch)."""
+def _check(spec: dict, run: dict, settling: bool = True) -> None:
+    """
+    Refuse draws the design cannot use (the loops must settle before t0, relays must switch).
+
+    ``settling`` judges the settling before t0; it is a property of the design, judged on the
+    noise-free run only (the noise's own range would exceed 5 % of the swing on every noisy run
+    with steps, and leave only the records without steps).
+    """
     t, u, y = run['t'], run['u'], run['y']
     sched = run['schedule']
     t0 = run['t0']
@@ -356,7 +362,7 @@ def _check(spec: dict, run: dict) -> None:
         swing = np.ptp(y[win, i])
         if swing <= 0:
             raise ArithmeticError('no relay oscillation')
-        if spec['steps'] != 'none' and np.ptp(y[before, i]) > 0.05 * swing:
+        if settling and spec['steps'] != 'none' and np.ptp(y[before, i]) > 0.05 * swing:
             raise ArithmeticError('the loops have not settled before t0')
         # the relay keeps switching: the input crosses its median by a quarter of the relay
         # height at least six times (a PI loop can absorb a relay with hysteresis and stop it)
@@ -388,7 +394,7 @@ def build(spec: dict):
         dev = clean['y'][win] - clean['y'][win].mean(axis=0)
         std = np.sqrt(np.mean(dev ** 2, axis=0) / 10 ** (spec['noise']['snr_db'] / 10))
         run = simulate(spec, noise_std=std, tables=clean['tables'])
-        _check(spec, run)
+        _check(spec, run, settling=False)
     keep = run['t'] >= sched['log_start'] - 1e-9
     uw = run['u'][win] - run['u'][win].mean(axis=0)
     corr = float(np.corrcoef(uw.T)[0, 1])
