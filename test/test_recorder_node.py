@@ -344,13 +344,15 @@ def test_a_command_received_before_its_state_is_paired_by_publish_time(
         np.testing.assert_array_equal(data, rig.expected(range(32, 56), 10.0))
         np.testing.assert_array_equal(bag_io.read_record(bag).as_array(), data)
     else:
-        # By receive time sample 44 is lost: the recording has a gap and gives no dataset; the
-        # bag says how it was paired, so the offline reader finds the same gap.
+        # By receive time samples 36 and 44 lose their commands: 2 of 24 samples, more than
+        # the pairing allows, so no dataset; the bag says how it was paired, so the offline
+        # reader refuses it for the same reason.
         assert not probe.datasets and recorder.record is None
         with pytest.raises(ValueError, match='do not pair one to one'):
             bag_io.read_record(bag)
+        # (the filled samples count: the bag ends where 16 samples from t0 are there)
         np.testing.assert_array_equal(bag_io.read_record(bag, pairing_clock='publish').as_array(),
-                                      rig.expected(range(32, 57), 10.0))
+                                      rig.expected(range(32, 56), 10.0))
 
 
 def test_an_experiment_that_ends_early_keeps_its_bag_and_the_next_one_is_recorded(
@@ -382,6 +384,87 @@ def test_an_experiment_that_ends_early_keeps_its_bag_and_the_next_one_is_recorde
     data = dataset_array(probe.datasets[0])
     np.testing.assert_array_equal(data, rig.expected(range(28, 56), 10.0))
     np.testing.assert_array_equal(bag_io.read_record(second).as_array(), data)
+
+
+def _stamped(k, t):
+    """A state of sample ``k``'s values stamped ``t`` (s)."""
+    msg = Rig.state_msg(k)
+    msg.header.stamp.sec = int(math.floor(t))
+    msg.header.stamp.nanosec = round((t - math.floor(t)) * 1e9)
+    return msg
+
+
+#: One fault at sample 45 (t0 = 10 s is sample 40), none of them followed by a good copy.
+FAULTS = {
+    'NaN state': lambda rig: (rig.state(45, [math.nan, 0.0]), rig.command(45)),
+    'three positions': lambda rig: (rig.state(45, [1.0, 2.0, 3.0]), rig.command(45)),
+    'NaN command': lambda rig: (rig.state(45), rig.command(45, [math.nan, 0.0])),
+    'one-value command': lambda rig: (rig.state(45), rig.command(45, [1.0])),
+    'repeated stamp': lambda rig: (rig.state_pub.publish(_stamped(45, 44 * Rig.H)), rig.command(45)),
+    'stamp 5 s back': lambda rig: (rig.state_pub.publish(_stamped(45, 45 * Rig.H - 5.0)),
+                                   rig.command(45)),
+    'stamp far ahead': lambda rig: (rig.state_pub.publish(_stamped(45, 1e9)), rig.command(45)),
+}
+
+
+@pytest.mark.parametrize('fault', list(FAULTS))
+def test_one_bad_or_stray_sample_in_a_recording_costs_that_sample_only(
+        ros_context, namespace, spin, wait, tmp_path, fault):
+    recorder, rig, probe = rig_graph(ros_context, namespace, tmp_path)
+    with spin(ros_context, [recorder, rig, probe]):
+        assert wait(rig.matched)
+        rig.status('idle')
+        rig.samples(range(0, 41))
+        rig.status('running', t0=10.0)
+        rig.samples(range(41, 45))
+        FAULTS[fault](rig)
+        rig.samples(range(46, 62))
+        assert wait(lambda: probe.datasets and rig.stop_calls == 1, 5.0), \
+            (len(probe.datasets), rig.stop_calls)
+    data = dataset_array(probe.datasets[0])
+    # Sample 45 is filled: its input held from sample 44, its outputs linear between 44 and
+    # 46 (the rig's outputs are linear in k, so they come out exact).
+    expected = rig.expected(range(32, 56), 10.0)
+    expected[1:3, 45 - 32] = expected[1:3, 44 - 32]
+    np.testing.assert_array_equal(data[0], expected[0])
+    np.testing.assert_allclose(data, expected, rtol=0, atol=1e-12)
+    # The bag keeps the faulty message and reads back to the same record, saying what it did.
+    with pytest.warns(UserWarning, match='1 missing sample.* filled'):
+        record = bag_io.read_record(the_bag(tmp_path))
+    np.testing.assert_allclose(record.as_array(), data, rtol=0, atol=1e-12)
+
+
+def test_a_stray_future_stamp_or_a_restarted_source_leaves_later_recordings_whole(
+        ros_context, namespace, spin, wait, tmp_path):
+    recorder, rig, probe = rig_graph(ros_context, namespace, tmp_path)
+    with spin(ros_context, [recorder, rig, probe]):
+        assert wait(rig.matched)
+        rig.status('idle')
+        rig.samples(range(0, 36))
+        rig.state_pub.publish(_stamped(36, 1e9))          # one state from another clock
+        rig.command(36)
+        rig.samples(range(37, 41))
+        rig.status('running', t0=10.0)
+        rig.samples(range(41, 60))
+        assert wait(lambda: len(probe.datasets) == 1, 5.0)
+        # The source starts again (a restarted simulator): a recording under way ends, and
+        # the next experiment on the new stamps is recorded whole.
+        rig.status('idle')
+        rig.samples(range(0, 30))
+        rig.status('running', t0=5.0)
+        rig.samples(range(21, 30))                        # restarted again, mid-recording
+        assert wait(lambda: not recorder.recording, 5.0)
+        rig.samples(range(30, 41))
+        rig.status('running', t0=10.0)
+        rig.samples(range(41, 60))
+        assert wait(lambda: len(probe.datasets) == 2, 5.0), len(probe.datasets)
+    first, second = (dataset_array(m) for m in probe.datasets)
+    expected = rig.expected(range(32, 56), 10.0)
+    expected[1:3, 36 - 32] = expected[1:3, 35 - 32]        # the stray sample, filled
+    np.testing.assert_allclose(first, expected, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(second, rig.expected(range(32, 56), 10.0))
+    bags = sorted(tmp_path.iterdir())
+    assert len(bags) == 3                                 # the one ended by the restart too
 
 
 def test_shutting_down_while_recording_closes_the_bag(ros_context, namespace, spin, wait,

@@ -52,6 +52,8 @@ from fracid_ros.core.errors import InvalidRecordError
 from fracid_ros.core.record import MIN_SAMPLES
 from fracid_ros.core.record import Record
 from fracid_ros.core.record import relay_pairing_shift
+from fracid_ros.core.stamps import bridge_gaps
+from fracid_ros.core.stamps import Bridging
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 import numpy as np
@@ -78,7 +80,8 @@ from rosbags.typesys import Stores
 
 __all__ = ['BadMessageError', 'BagTopic', 'BagWriter', 'COMMAND', 'MSGTYPES',
            'NoRelaySwitchError', 'PAIRING_CLOCKS', 'PAIRING_CLOCK_KEY', 'STATE', 'STATUS',
-           'STATUS_NAME', 'Samples', 'TOPICS', 'bag_summary', 'bag_topics', 'command_sample',
+           'STATUS_NAME', 'Samples', 'TOPICS', 'bag_summary', 'bag_topics', 'bridged',
+           'command_sample',
            'create_bag', 'pair_samples', 'pairing_key', 'pairing_order', 'read_messages',
            'read_record', 'read_signals', 'record_from_samples', 'relay_status', 'state_sample',
            'status_time', 'topic_names']
@@ -276,13 +279,35 @@ def pair_samples(events: Iterable[tuple[str, object]]) -> Samples:
                    pending is not None)
 
 
-def record_from_samples(samples: Samples, t0: float, *, what: str = 'the record') -> Record:
+def bridged(samples: Samples, *, what: str = 'the record') -> tuple[Samples, Bridging]:
+    """
+    The samples with their stamps cleaned and their gaps filled (:func:`fracid_ros.core.stamps.bridge_gaps`).
+
+    Repeated stamps and samples stamped outside the stream are dropped, a new stream (the
+    stamps began again) keeps only its own samples, and each gap of a few lost or bad samples
+    is filled (inputs held, outputs linear).  Returns the samples and what was done.
+
+    :raises InvalidRecordError: more samples missing than :func:`bridge_gaps` fills.
+    """
+    t, u, y, bridging = bridge_gaps(samples.t, samples.u, samples.y, what=what)
+    return Samples(t, u, y, samples.unanswered, samples.extra, samples.pending), bridging
+
+
+def record_from_samples(samples: Samples, t0: float, *, what: str = 'the record',
+                        bridge: bool = True) -> Record:
     """
     Validate the paired samples as a :class:`Record` with the relay in from ``t0``.
 
-    :raises InvalidRecordError: too few samples, or what :meth:`Record.from_arrays` refuses
-        (non-uniform time, t0 outside the record, ...).
+    With ``bridge`` the samples first go through :func:`bridged`, and what it did is said in
+    a ``UserWarning``.
+
+    :raises InvalidRecordError: too few samples, too many lost, or what
+        :meth:`Record.from_arrays` refuses (t0 outside the record, ...).
     """
+    if bridge:
+        samples, bridging = bridged(samples, what=what)
+        if bridging:
+            warnings.warn(f'{what}: {bridging.describe()}', stacklevel=2)
     n = len(samples)
     if n < MIN_SAMPLES:
         raise InvalidRecordError(

@@ -57,10 +57,12 @@ import sys
 import threading
 import time
 from typing import NamedTuple
+import warnings
 
 from diagnostic_msgs.msg import DiagnosticArray
 from fracid_ros import bag_io
 from fracid_ros import executables
+from fracid_ros.core import stamps
 from fracid_ros.core.errors import InvalidRecordError
 from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import IntegerRange
@@ -218,6 +220,8 @@ class RecorderNode(Node):
         self._stop_timer = None
         self._stop_deadline = 0.0
         self._destroyed = False
+        self._timeline = stamps.StampTimeline()
+        self._held = None             # a state whose stamp left the stream: (its event, value)
 
         depth = self._values['queue_depth']
         stream = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
@@ -358,10 +362,64 @@ class RecorderNode(Node):
                     f'{self._values["reorder_delay"]:g} s after one it precedes: the order of '
                     'the messages may be wrong (raise reorder_delay)')
             self._last_released = max(self._last_released, event.key)
+            if event.topic == bag_io.STATE and event.value is not None:
+                event = self._follow_stamp(event)
             if self._run is None:
                 self._buffer_event(event)
             else:
                 self._record_event(event)
+
+    # ------------------------------------------------------------------ the stamps
+    def _follow_stamp(self, event):
+        """
+        Classify a state's stamp (:class:`~fracid_ros.core.stamps.StampTimeline`).
+
+        A state whose stamp repeats the last or leaves the stream goes on as a bad message (in
+        the bag, not a sample): a stray one (stamped far ahead, or back) would otherwise stop
+        the pre-window's trimming and break every later record.  When the next state shows
+        that the stamps began again from the held one (a restarted simulator or a replay), a
+        fresh record starts there.
+        """
+        timeline = self._timeline
+        last = timeline.last
+        verdict = timeline.see(event.value[0])
+        if timeline.resolved is not None:
+            kind, stamp = timeline.resolved
+            held, self._held = self._held, None
+            if kind == stamps.STRAY:
+                if self._due('stray'):
+                    self.get_logger().warning(
+                        f'a state stamped t = {stamp:.10g} s left the stream (t = '
+                        f'{last:.10g} s before it, t = {event.value[0]:.10g} s after): kept in '
+                        'the bag, skipped for the dataset')
+            elif held is not None:
+                self._restart_stream(*held)
+        if verdict == stamps.NEXT:
+            return event
+        if verdict == stamps.HELD:
+            self._held = (event, event.value)
+        elif self._due('repeat'):
+            self.get_logger().warning(
+                f'a state repeated the stamp t = {event.value[0]:.10g} s: kept in the bag, '
+                'skipped for the dataset')
+        return event._replace(value=None)
+
+    def _restart_stream(self, held, value):
+        """The stamps began again at ``held``: end any recording, keep only what follows."""
+        self.get_logger().warning(
+            f'the state stamps began again at t = {value[0]:.10g} s (a restarted simulator, a '
+            'replay or another clock): a fresh record starts there')
+        if self._run is not None:
+            self._end(f'the state stamps began again at t = {value[0]:.10g} s')
+        buffer = self._buffer
+        while buffer and buffer[0].key < held.key:
+            buffer.popleft()
+        if buffer and buffer[0].key == held.key:
+            buffer[0] = held._replace(value=value)
+        self._buffer_states = sum(1 for e in buffer
+                                  if e.topic == bag_io.STATE and e.value is not None)
+        self._window_status = None
+        self._ignored_t0 = None       # the new stream's experiment may reuse a t0
 
     # ------------------------------------------------------------------ before t0
     def _buffer_event(self, event):
@@ -503,7 +561,7 @@ class RecorderNode(Node):
         run = self._run
         topic, value = event.topic, event.value
         if topic == bag_io.STATE and value is not None and value[0] >= run.t0 - _POST_TOL \
-                and value[0] != run.last_post:
+                and value[0] > run.last_post:
             if run.post_count >= run.allowance:
                 return          # after the last sample: not part of the experiment
             run.post_count += 1
@@ -532,7 +590,11 @@ class RecorderNode(Node):
         run = self._run
         if run is None or run.post_count < run.needed:
             return
-        samples = self._pairs(run.events)
+        try:
+            samples, bridging = bag_io.bridged(self._pairs(run.events), what='the recording')
+        except InvalidRecordError as exc:
+            self._finish(None, None, refused=exc)
+            return
         post = samples.t >= run.t0 - _POST_TOL
         paired = int(post.sum())
         if paired < run.needed:
@@ -540,7 +602,7 @@ class RecorderNode(Node):
             run.allowance = run.needed + max(0, run.post_count - paired - int(samples.pending))
             return
         last = int(post.nonzero()[0][run.needed - 1])
-        self._finish(samples.head(last + 1))
+        self._finish(samples.head(last + 1), bridging)
 
     def _close_bag(self, run):
         if run.writer is None:
@@ -553,14 +615,23 @@ class RecorderNode(Node):
         counts = ', '.join(f'{n} {t}' for t, n in run.writer.counts.items())
         return f'bag {run.writer.path} ({counts})'
 
-    def _finish(self, samples):
+    def _finish(self, samples, bridging, refused=None):
         run = self._run
         self._run = None
         self._ignored_t0 = run.t0
         self._restart_buffer(run.events)
         bag = self._close_bag(run)
         try:
-            record = bag_io.record_from_samples(samples, run.t0, what='the recording')
+            if refused is not None:
+                raise refused
+            # The offline reader's checks (pairing counts, the relay switches' pairing), so
+            # that the dataset and a later read of the bag agree.
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter('always')
+                record = bag_io.checked_record(samples, run.t0, what='the recording',
+                                               clock=self._values['pairing_clock'])
+            for warning in caught:
+                self.get_logger().warning(str(warning.message))
         except InvalidRecordError as exc:
             self.get_logger().error(f'recording done, but no dataset: {exc}; {bag}')
             self._request_stop()
@@ -578,6 +649,8 @@ class RecorderNode(Node):
         self.get_logger().info(
             f'dataset published: {n} samples ({record.index_t0} before t0 = {run.t0:g} s, '
             f'sample time {record.sample_time:g} s); {bag}')
+        if bridging:
+            self.get_logger().warning(f'the dataset: {bridging.describe()}')
         self._request_stop()
 
     def _end(self, reason):
