@@ -200,3 +200,30 @@ def test_a_span_whose_input_still_creeps_against_its_change_is_not_steady():
     u_settled[100] = 10.0
     settled = Record.from_arrays(t, u_settled, np.zeros_like(t), y1, np.zeros_like(t), t0=float(t[-1]) - 1.0)
     assert len(steady_spans(settled, float(t[0]), 90.0)) == 1
+
+
+def test_a_noise_spike_the_controller_sees_is_no_move_of_the_outputs_before_the_inputs():
+    # At rest with the noise in the loop, a spike of the measured output moves the command on
+    # the same sample (u = -kp y_measured): one sample beyond the tolerance on both is noise.
+    # Read as a move, it made a record logged from rest "not at rest", and the record's
+    # transient was dropped (worst e_f 6424 % on a corpus record, 16 % with it).
+    from fracid_ros.core.preparation import initial_rest
+    rng = np.random.default_rng(5)
+    ts = 0.05
+    n = 400
+    t = ts * np.arange(n)
+    noise = 0.01 * rng.standard_normal((n, 2))
+    noise[40] = [0.08, -0.08]                             # the spike, one sample before the step
+    step = (t >= 41 * ts).astype(float)
+    y = noise.copy()
+    y[45:] += 0.5 * (1.0 - np.exp(-(t[45:] - t[45])))[:, None]     # the plant answers later
+    u = step[:, None] * 0.2 - 0.5 * y
+    record = Record.from_arrays(t, u[:, 0], u[:, 1], y[:, 0], y[:, 1], t0=float(t[300]))
+    rest, why_not = initial_rest(record)
+    assert why_not is None and 38 <= rest <= 41
+    # a record whose outputs move before its inputs, for good, is still no rest
+    y_early = y.copy()
+    y_early[20:] += 0.3
+    record = Record.from_arrays(t, u[:, 0], u[:, 1], y_early[:, 0], y_early[:, 1], t0=float(t[300]))
+    rest, why_not = initial_rest(record)
+    assert rest == 0 and 'does not start at rest' in why_not

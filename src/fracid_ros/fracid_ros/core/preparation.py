@@ -253,13 +253,35 @@ def static_rows(record: Record, spans: list, u_ref: np.ndarray, y_ref: np.ndarra
             np.array([r[2] for r in rows]), np.full(len(rows), segment))
 
 
+#: Samples in a row beyond the tolerance that make a move (a signal leaving its rest).
+MOVE_RUN = 3
+
+
+def _first_sustained(beyond: np.ndarray, run: int = MOVE_RUN) -> int:
+    """
+    First index from which ``beyond`` holds ``run`` samples in a row; ``len(beyond)`` if never.
+
+    A single sample beyond the tolerance is noise, not a move: with the noise fed back, a spike
+    of a measured output moves the controller's command on the same sample, and the pair would
+    read as an output that moved no later than its input (a record that does not start at rest).
+    A step, or a transient, stays beyond it.
+    """
+    n = len(beyond)
+    for k in np.flatnonzero(beyond):
+        # a run, or a move that the end of the span cuts short
+        if beyond[k:k + run].all():
+            return int(k)
+    return n
+
+
 def initial_rest(record: Record) -> tuple[int, str | None]:
     """
     Samples at the start of the record during which the process rests, and why not if none.
 
     The inputs must not move (within 1e-3 of their range plus six times their sample-to-sample
     noise, around the median of the first four samples: noise fed back through the loops moves
-    them from the first sample on), *and* the outputs must not move before the inputs do.  A
+    them from the first sample on; a move holds :data:`MOVE_RUN` samples in a row), *and* the
+    outputs must not move before the inputs do.  A
     strictly proper plant answers an input change one sample later at the earliest; outputs
     that move while the inputs are still constant answer inputs from before the record (a
     record that starts at the setpoint step, or after it), and the record's first samples are
@@ -271,14 +293,12 @@ def initial_rest(record: Record) -> tuple[int, str | None]:
         return 0, None
     noise = noise_scale(pre)
     tol = 1e-3 * np.ptp(record.u, axis=0) + 6.0 * noise + 1e-12
-    moved = np.flatnonzero(np.any(np.abs(pre - np.median(pre[:4], axis=0)) > tol, axis=1))
-    rest = int(moved[0]) if moved.size else len(pre)
+    rest = _first_sustained(np.any(np.abs(pre - np.median(pre[:4], axis=0)) > tol, axis=1))
     if rest < REST_MIN_SAMPLES:
         return 0, None
     ynoise = noise_scale(ypre)
     ytol = 1e-3 * np.ptp(record.y, axis=0) + 6.0 * ynoise + 1e-12
-    ymoved = np.flatnonzero(np.any(np.abs(ypre - np.median(ypre[:4], axis=0)) > ytol, axis=1))
-    first_y = int(ymoved[0]) if ymoved.size else len(ypre)
+    first_y = _first_sustained(np.any(np.abs(ypre - np.median(ypre[:4], axis=0)) > ytol, axis=1))
     if first_y <= rest and rest < len(pre):
         return 0, (f'the outputs move at sample {first_y} while the inputs hold still until sample {rest}: '
                    f'the record does not start at rest (it starts at or after a step), so its transient '
