@@ -204,6 +204,24 @@ def test_out_of_range_commands_are_saturated_and_counted(ros_context, spin, wait
     assert stats['saturated'] == sum(1 for k in range(n - 1) if k % 4 != 2)
 
 
+def test_a_huge_command_to_a_linear_plant_is_refused_and_the_last_good_one_held(
+        ros_context, spin, wait):
+    # G2 has no actuator limits to saturate at: beyond max_abs_input (1e6) a command is refused
+    # like a NaN, instead of staying in every later output.
+    script = [[0.5, -0.2], [1e308, 0.0], [0.0, -1e308], [0.3, 0.1], [1e7, 1.0], [-1e6, 1e6]]
+    n = 40
+    states, stats = run_lockstep(ros_context, spin, wait, n,
+                                 lambda k, msg: script[k] if k < len(script) else [0.3, 0.1],
+                                 plant='g2')
+    applied = [(0.5, -0.2)] * 3 + [(0.3, 0.1)] * 2 + [(-1e6, 1e6)] + [(0.3, 0.1)] * (n - 6)
+    spec = plant_spec('g2')
+    exact = simulate_zoh(spec.elements, np.array(applied), spec.sample_time)
+    positions = np.array([s[1] for s in states])
+    assert np.all(np.isfinite(positions)) and len(states) == n
+    np.testing.assert_allclose(positions, exact, rtol=1e-12, atol=1e-9)
+    assert stats['rejected'] == 3 and stats['saturated'] == 0 and not stats['stopped']
+
+
 def test_a_diverging_plant_stops_with_an_error_and_never_publishes_nan(
         ros_context, spin, wait, tmp_path):
     plant = tmp_path / 'unstable.yaml'
@@ -409,6 +427,21 @@ def test_trms_commands_beyond_the_voltage_limits_are_saturated(ros_context, spin
     states, stats = run_lockstep(ros_context, spin, wait, 20, constant([4.0, -3.0]),
                                  plant='trms')
     assert stats['saturated'] == 19
+
+
+@trms
+def test_trms_saturates_a_command_of_1e308_and_its_states_stay_finite(ros_context, spin, wait):
+    def policy(k, msg):
+        return [1e308, -1e308] if k == 10 else [1.0, 0.0]
+
+    n = 60
+    states, stats = run_lockstep(ros_context, spin, wait, n, policy, plant='trms')
+    plant = make_plant('trms')
+    expected = [plant.output().tolist()]
+    for k in range(n - 1):
+        expected.append(plant.step([2.5, -2.5] if k == 10 else [1.0, 0.0]).tolist())
+    assert [list(s[1]) for s in states] == expected
+    assert stats['saturated'] == 1 and stats['rejected'] == 0 and not stats['stopped']
 
 
 @trms

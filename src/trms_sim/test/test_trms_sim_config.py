@@ -69,6 +69,7 @@ def test_yaml_defaults_shorthands_and_overrides(tmp_path):
         'outputs: [pitch, yaw]\n'
         'initial_input: [0.5, 0.0]\n'
         'input_limits: [[-1, 1], [-2, 2]]\n'
+        'max_abs_input: 100.0\n'
         'elements:\n'
         '  g11: {num: [2.0], den: [1.0, 2.0, 1.0], delay: 0.1}\n'   # orders default 2, 1, 0
         '  g12: 0\n'                                                 # bare number: gain
@@ -78,7 +79,7 @@ def test_yaml_defaults_shorthands_and_overrides(tmp_path):
         make_plant(path)
     plant = make_plant(path, 0.1)
     assert plant.output_names == ('pitch', 'yaw')
-    assert plant.input_limits == ((-1.0, 1.0), (-2.0, 2.0))
+    assert plant.input_limits == ((-1.0, 1.0), (-2.0, 2.0)) and plant.max_abs_input == 100.0
     assert plant.elements[0][0] == TransferElement.second_order(2.0, 1.0, 2.0, delay=0.1)
     assert plant.elements[0][1].is_zero()
     assert plant.elements[1][0].den_orders == (0.5, 0.0)
@@ -104,6 +105,8 @@ def test_yaml_defaults_shorthands_and_overrides(tmp_path):
     ('elements:\n  g11: one\n  g12: 1\n  g21: 1\n  g22: 1\n', 'elements.g11: expected a mapping'),
     ('sample_time: -1\nelements:\n  g11: 1\n  g12: 1\n  g21: 1\n  g22: 1\n',
      'sample_time must be finite and > 0'),
+    ('max_abs_input: -1\nelements:\n  g11: 1\n  g12: 1\n  g21: 1\n  g22: 1\n',
+     'max_abs_input must be > 0'),
 ])
 def test_malformed_yaml_names_file_element_and_problem(tmp_path, text, message):
     path = tmp_path / 'bad_plant.yaml'

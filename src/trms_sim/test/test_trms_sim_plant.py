@@ -202,6 +202,37 @@ def test_bad_inputs_are_refused(u, message):
     assert issubclass(PlantInputError, ValueError)
 
 
+@pytest.mark.parametrize('u', [[1e308, 0.0], [0.0, -1e308], [1e6 * (1 + 1e-12), 0.0]])
+def test_an_input_beyond_max_abs_input_is_refused_and_changes_nothing(u):
+    # Accepted, an input of 1e308 stayed in G2's outputs as about 1e305 after it had gone.
+    plant, twin = make_plant('g2'), make_plant('g2')
+    levels = random_inputs(20, seed=3)
+    for row in levels:
+        plant.step(row)
+        twin.step(row)
+    before = (plant.step_count, plant.output().tolist(), plant.last_input.tolist())
+    with pytest.raises(PlantInputError, match=r'lies beyond max_abs_input 1000000.0; the plant '
+                                              'stays at step 20'):
+        plant.step(u)
+    assert (plant.step_count, plant.output().tolist(), plant.last_input.tolist()) == before
+    for row in random_inputs(20, seed=4):
+        assert plant.step(row).tolist() == twin.step(row).tolist()
+
+
+def test_max_abs_input_is_configurable_and_applies_after_the_input_limits():
+    assert make_plant('g1').max_abs_input == 1e6
+    assert make_plant('g1', max_abs_input=10.0).step([-10.0, 10.0]).tolist() == [0.0, 0.0]
+    with pytest.raises(PlantInputError, match=r'u = \[10.5, 0.0\] lies beyond max_abs_input'):
+        make_plant('g1', max_abs_input=10.0).step([10.5, 0.0])
+    limited = make_plant('g1', input_limits=((-1.0, 1.0), (-1.0, 1.0)), max_abs_input=2.0)
+    limited.step([1e308, -1e308])                 # an actuator saturates first
+    assert limited.last_input.tolist() == [1.0, -1.0]
+    with pytest.raises(ValueError, match=r'max_abs_input must be > 0 \(inf: no bound\), got 0'):
+        make_plant('g1', max_abs_input=0.0)
+    with pytest.raises(ValueError, match=r'initial_input \[20.0, 0.0\] lies beyond max_abs_input'):
+        make_plant('g1', initial_input=(20.0, 0.0), max_abs_input=10.0)
+
+
 def test_batch_bad_inputs():
     elements = BUILTIN_PLANTS['G1']
     with pytest.raises(PlantInputError, match=r'shape \(N, 2\), got shape \(5,\)'):

@@ -208,8 +208,8 @@ def test_saturation_clips_and_counts():
     assert plant.saturation_count == 2 and plant.saturation_counts == (2, 1)
     plant.reset()
     assert plant.saturation_count == 0 and plant.saturation_counts == (0, 0)
-    # Clipped input gives exactly the trajectory of the limit.
-    over = run(TrmsPlant(), [(9.0, -9.0)] * 200)
+    # Clipped input gives exactly the trajectory of the limit, however far beyond it.
+    over = run(TrmsPlant(), [(9.0, -9.0)] * 100 + [(1e308, -1e308)] * 100)
     limit = run(TrmsPlant(), [(2.5, -2.5)] * 200)
     np.testing.assert_array_equal(over, limit)
 

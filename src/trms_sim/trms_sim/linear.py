@@ -63,6 +63,7 @@ __all__ = [
     'BUILTIN_SAMPLE_TIMES',
     'InverseLaplaceError',
     'LinearTitoPlant',
+    'MAX_ABS_INPUT',
     'PlantConfigError',
     'PlantDivergedError',
     'PlantInputError',
@@ -89,6 +90,11 @@ _DOT_BLOCK = 10000
 # bounds the one-off cost of the step that triggers it (~4 ms for four fractional elements)
 # which matters in a real-time loop; the storage itself still doubles (amortised O(1) copy).
 _TABLE_CHUNK = 1024
+#: Default bound on |u| of LinearTitoPlant.step.  The output is a sum of input increments times
+#: step responses, so an input of magnitude U leaves a rounding error of about U * 1e-16 (times
+#: the gains) in every later output, also after the input has come back: at 1e6 that is still
+#: below the 1e-9 the plants are exact to; at 1e308 the output overflows.
+MAX_ABS_INPUT = 1e6
 
 
 class TransferElementError(ValueError):
@@ -96,7 +102,7 @@ class TransferElementError(ValueError):
 
 
 class PlantInputError(ValueError):
-    """An input vector given to a plant is malformed (wrong length, NaN, Inf)."""
+    """An input vector given to a plant is malformed (wrong length, NaN, Inf, beyond its bound)."""
 
 
 class PlantDivergedError(RuntimeError):
@@ -705,6 +711,16 @@ def _check_input(name: str, u: Any) -> FloatArray:
     return vector
 
 
+def _check_max_abs_input(value: Any) -> float:
+    try:
+        bound = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f'max_abs_input must be a number > 0, got {value!r}') from None
+    if not bound > 0.0:
+        raise ValueError(f'max_abs_input must be > 0 (inf: no bound), got {value!r}')
+    return bound
+
+
 def _check_limits(limits: Any) -> tuple[tuple[float, float], tuple[float, float]] | None:
     if limits is None:
         return None
@@ -816,6 +832,11 @@ class LinearTitoPlant:
     input_limits
         None, or ``((lo1, hi1), (lo2, hi2))``: :meth:`step` saturates the input to these
         bounds, as an actuator would.
+    max_abs_input
+        Largest :math:`|u_j|` :meth:`step` accepts after that saturation (default
+        :data:`MAX_ABS_INPUT`): a larger input is refused rather than applied, since the
+        plant would carry its rounding error (or overflow) in every later output.  The
+        initial input must lie within it too.
 
     Raises
     ------
@@ -830,7 +851,7 @@ class LinearTitoPlant:
     def __init__(self, elements: Any, sample_time: float,
                  output_names: Sequence[str] = ('y1', 'y2'),
                  initial_input: ArrayLike = (0.0, 0.0),
-                 input_limits: Any = None) -> None:
+                 input_limits: Any = None, max_abs_input: float = MAX_ABS_INPUT) -> None:
         self._elements = _check_elements(elements)
         self._sample_time = _check_sample_time(sample_time)
         names = tuple(output_names)
@@ -838,6 +859,10 @@ class LinearTitoPlant:
             raise ValueError(f'output_names must be two non-empty strings, got {output_names!r}')
         self._output_names: tuple[str, str] = (names[0], names[1])
         self._initial_input = _check_input('initial_input', initial_input)
+        self._max_abs_input = _check_max_abs_input(max_abs_input)
+        if np.any(np.abs(self._initial_input) > self._max_abs_input):
+            raise ValueError(f'initial_input {self._initial_input.tolist()!r} lies beyond '
+                             f'max_abs_input {self._max_abs_input!r}')
         self._input_limits = _check_limits(input_limits)
         if self._input_limits is not None:
             lo, hi = np.array(self._input_limits).T
@@ -873,6 +898,11 @@ class LinearTitoPlant:
     def input_limits(self) -> tuple[tuple[float, float], tuple[float, float]] | None:
         """``((lo1, hi1), (lo2, hi2))`` the inputs are saturated to, or None."""
         return self._input_limits
+
+    @property
+    def max_abs_input(self) -> float:
+        """Largest :math:`|u_j|` :meth:`step` accepts (after saturation)."""
+        return self._max_abs_input
 
     @property
     def time(self) -> float:
@@ -919,7 +949,8 @@ class LinearTitoPlant:
         Parameters
         ----------
         u
-            Input :math:`(u_1, u_2)`, finite; saturated to :attr:`input_limits` if set.
+            Input :math:`(u_1, u_2)`, finite; saturated to :attr:`input_limits` if set, then
+            within :attr:`max_abs_input`.
 
         Returns
         -------
@@ -929,7 +960,8 @@ class LinearTitoPlant:
         Raises
         ------
         PlantInputError
-            (a ValueError) if ``u`` does not have two entries or is NaN/Inf.
+            (a ValueError) if ``u`` does not have two entries, is NaN/Inf or lies beyond
+            :attr:`max_abs_input`; the plant stays at step k.
         PlantDivergedError
             If the output becomes non-finite; the plant stays at step k.
         """
@@ -937,6 +969,10 @@ class LinearTitoPlant:
         if self._input_limits is not None:
             lo, hi = np.array(self._input_limits).T
             u = np.clip(u, lo, hi)
+        bound = self._max_abs_input
+        if abs(u[0]) > bound or abs(u[1]) > bound:
+            raise PlantInputError(f'u = {u.tolist()!r} lies beyond max_abs_input {bound!r}; '
+                                  f'the plant stays at step {self._k}')
         k = self._k
         capacity = self._increments.shape[1]
         if k >= capacity:
@@ -1141,6 +1177,8 @@ class PlantSpec:
         Input held before t = 0.
     input_limits
         None or ((lo1, hi1), (lo2, hi2)).
+    max_abs_input
+        Largest accepted :math:`|u_j|` after saturation (see :class:`LinearTitoPlant`).
     """
 
     name: str
@@ -1149,9 +1187,11 @@ class PlantSpec:
     output_names: tuple[str, str] = ('y1', 'y2')
     initial_input: tuple[float, float] = (0.0, 0.0)
     input_limits: tuple[tuple[float, float], tuple[float, float]] | None = None
+    max_abs_input: float = MAX_ABS_INPUT
 
 
-_FILE_KEYS = {'outputs', 'sample_time', 'initial_input', 'input_limits', 'elements'}
+_FILE_KEYS = {'outputs', 'sample_time', 'initial_input', 'input_limits', 'max_abs_input',
+              'elements'}
 _ELEMENT_KEYS = {'num', 'num_orders', 'den', 'den_orders', 'delay'}
 _ELEMENT_NAMES = ('g11', 'g12', 'g21', 'g22')
 
@@ -1216,11 +1256,12 @@ def _spec_from_mapping(name: str, data: Any) -> PlantSpec:
             raise ValueError(f'outputs must be two non-empty strings, got {data["outputs"]!r}')
         initial = tuple(_check_input('initial_input', data.get('initial_input', (0.0, 0.0))))
         limits = _check_limits(data.get('input_limits'))
+        max_abs_input = _check_max_abs_input(data.get('max_abs_input', MAX_ABS_INPUT))
         _rest_output(elements, np.array(initial))
     except ValueError as error:
         raise PlantConfigError(f'{name}: {error}') from None
     return PlantSpec(name, elements, sample_time, (outputs[0], outputs[1]),
-                     (float(initial[0]), float(initial[1])), limits)
+                     (float(initial[0]), float(initial[1])), limits, max_abs_input)
 
 
 def load_plant_file(path: str | os.PathLike[str]) -> PlantSpec:
@@ -1233,6 +1274,7 @@ def load_plant_file(path: str | os.PathLike[str]) -> PlantSpec:
         sample_time: 0.25            # optional default sample time
         initial_input: [0.0, 0.0]    # optional
         input_limits: [[-1, 1], [-1, 1]]   # optional
+        max_abs_input: 1.0e+6        # optional, the default
         elements:                    # g_ij: input j -> output i
           g11: {num: [12.8], num_orders: [0], den: [16.7, 1.0], den_orders: [1, 0], delay: 1.0}
           g12: {num: [-18.9], den: [21.0, 1.0], delay: 3.0}   # orders default to len-1..0
@@ -1284,7 +1326,8 @@ def plant_spec(name_or_path: str | os.PathLike[str]) -> PlantSpec:
 def make_plant(name_or_path: str | os.PathLike[str], sample_time: float | None = None, *,
                output_names: Iterable[str] | None = None,
                initial_input: ArrayLike | None = None,
-               input_limits: Any = None) -> LinearTitoPlant:
+               input_limits: Any = None,
+               max_abs_input: float | None = None) -> LinearTitoPlant:
     """
     Build a :class:`LinearTitoPlant` from a built-in name or a YAML file.
 
@@ -1295,7 +1338,7 @@ def make_plant(name_or_path: str | os.PathLike[str], sample_time: float | None =
         path of a YAML plant file (see :func:`load_plant_file`).
     sample_time
         Seconds; None takes the default (:data:`BUILTIN_SAMPLE_TIMES` or the file's).
-    output_names, initial_input, input_limits
+    output_names, initial_input, input_limits, max_abs_input
         Override the plant's defaults (None keeps them).
 
     Raises
@@ -1313,4 +1356,5 @@ def make_plant(name_or_path: str | os.PathLike[str], sample_time: float | None =
         spec.elements, h,
         output_names=spec.output_names if output_names is None else tuple(output_names),
         initial_input=spec.initial_input if initial_input is None else initial_input,
-        input_limits=spec.input_limits if input_limits is None else input_limits)
+        input_limits=spec.input_limits if input_limits is None else input_limits,
+        max_abs_input=spec.max_abs_input if max_abs_input is None else max_abs_input)

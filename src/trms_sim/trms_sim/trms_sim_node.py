@@ -15,7 +15,10 @@ Topics
 ``command`` (subscribed, ``std_msgs/Float64MultiArray``, reliable, depth 10)
     ``data = [u1, u2]``.  Wrong length, NaN or Inf: throttled warning, the last good command is
     held.  Entries outside the plant's ``input_limits`` are saturated and counted
-    (:attr:`TrmsSimNode.saturation_count`, and a throttled warning with the running count).
+    (:attr:`TrmsSimNode.saturation_count`, and a throttled warning with the running count), as
+    the actuators would (the TRMS's +-2.5 V).  A linear plant without input limits has no
+    actuator to saturate: a command beyond its ``max_abs_input`` (1e6 by default) is refused
+    like a NaN, since the plant would carry it in every later output.
 ``/clock`` (published, ``rosgraph_msgs/Clock``, reliable, depth 1)
     :math:`t_k`, just before ``state`` k; always in lockstep, in realtime when ``publish_clock``.
 
@@ -209,6 +212,7 @@ class TrmsSimNode(Node):
         self._h = float(self._plant.sample_time)
         self._velocity = getattr(self._plant, 'velocity', None)
         self._limits = self._plant.input_limits
+        self._max_abs_input = float(getattr(self._plant, 'max_abs_input', math.inf))
         held = getattr(self._plant, 'last_input', None)
         self._command = (0.0, 0.0) if held is None else (float(held[0]), float(held[1]))
 
@@ -346,7 +350,7 @@ class TrmsSimNode(Node):
 
     @property
     def rejected_count(self) -> int:
-        """Number of commands rejected (wrong length, NaN, Inf)."""
+        """Number of commands rejected (wrong length, NaN, Inf, beyond the plant's bound)."""
         return self._rejected
 
     @property
@@ -436,6 +440,14 @@ class TrmsSimNode(Node):
                     self.get_logger().warning(
                         f'command {list(raw)} outside the input limits {limits}: saturated to '
                         f'[{u1}, {u2}] ({self._saturations} saturated so far)')
+        bound = self._max_abs_input
+        if abs(u1) > bound or abs(u2) > bound:
+            self._rejected += 1
+            if self._due('bound'):
+                self.get_logger().warning(
+                    f'command [{u1}, {u2}] beyond the plant\'s max_abs_input {bound:g}: holding '
+                    f'{list(self._command)} ({self._rejected} rejected so far)')
+            return
         self._command = (u1, u2)
 
     def _on_start_poll(self) -> None:
