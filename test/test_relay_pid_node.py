@@ -492,6 +492,14 @@ def test_a_gain_change_through_set_parameters_is_bumpless(ros_context, namespace
 
 @pytest.mark.parametrize('name, value, reason', [
     ('loop1.kp', math.nan, 'out of range'),
+    ('loop1.ki', -1e6, 'loop1.ki out of range Min: -1000.0, Max: 1000.0, value: -1000000.0'),
+    ('loop2.kd', 5e3, 'out of range'),
+    ('loop1.relay.height', 1e6, 'Parameter loop1.relay.height out of range'),
+    ('loop1.setpoint', 1e6, 'loop1.setpoint = 1000000.0 is beyond the plausible bound +-30.0'),
+    ('loop2.setpoint_before_step', -41.0, 'beyond the plausible bound +-40.0'),
+    ('loop1.probe_step.size', 29.5, 'loop1.setpoint + probe_step.size = 30.5 is beyond'),
+    ('loop1.max_abs_output', 2.0, 'max_abs_output 2.0 must be at least the farther end of the '
+     'safe band, 3.0'),
     ('loop1.relay.height', 0.0, 'Relay.height must be > 0'),
     ('loop2.relay.sign', 0, 'not a valid step'),
     ('setpoint.kind', 'ramp', 'setpoint.kind must be one of constant, step, mixed_sinusoid'),
@@ -521,6 +529,13 @@ def test_invalid_parameters_are_refused_with_a_reason(
     ({'pairing': [0, 0, 0, 1]}, ValueError),
     ({'loop2.u_min': 1.0, 'loop2.u_max': -1.0}, ValueError),
     ({'anti_windup': 'clamp'}, ValueError),
+    ({'loop1.ki': -1e6}, InvalidParameterValueException),
+    ({'loop2.relay.height': 1e6}, InvalidParameterValueException),
+    ({'loop1.setpoint': 1e6}, ValueError),
+    # the setpoint 1.0 beyond ten times a band of +-0.05
+    ({'loop1.safe_min': -0.05, 'loop1.safe_max': 0.05}, ValueError),
+    # with the TRMS's +-2.5 V, a 2.5 V relay reaches a limit at every PID output
+    ({'loop1.u_min': -2.5, 'loop1.u_max': 2.5, 'loop1.relay.height': 2.5}, ValueError),
 ])
 def test_bad_settings_fail_at_construction(ros_context, overrides, error):
     with pytest.raises(error):
@@ -589,6 +604,58 @@ def test_bad_state_messages_are_dropped_and_the_node_keeps_running(
         rec = plant.record()
     assert len(rec) == plant.published == 40 and plant.extra_commands == []
     assert_same_as_library(rec, 'g1', config_values('g1.yaml'), None)
+
+
+def test_a_huge_state_on_the_trms_is_dropped_and_the_control_goes_on(
+        ros_context, namespace, spin, wait):
+    # One position of 1e308 used to overflow the derivative and leave a NaN in the integrator:
+    # every later state was refused and no command went out.  Each corrupted copy carries the
+    # stamp of the good state that follows it, so only dropping it keeps the good one.
+    node, plant = make_graph(ros_context, namespace, plant='trms', config='trms.yaml')
+    with spin(ros_context, [node, plant]):
+        assert wait(plant.connected)
+        for hold in (0.3, 0.6):
+            run_until(plant, wait, hold)
+            with plant.lock:
+                t = plant.plant.time
+                plant.inject = [state_message(t, [1e308, 0.0]), state_message(t, [0.0, -1e308]),
+                                state_message(t, [-8.0, 0.0])]   # beyond 7 rad: no pitch
+        run_until(plant, wait, 1.0)
+        rec = plant.record()
+        pids = node.controller.pids
+        states = [(p.integral, p.derivative, p.unsaturated) for p in pids]
+    assert len(rec) == plant.published == 100 and plant.extra_commands == []
+    assert np.all(np.isfinite(rec)) and np.all(np.isfinite(states))
+    assert np.all(np.abs(rec[:, 3:]) <= 2.5)
+    assert_same_as_library(rec, 'trms', config_values('trms.yaml'), None)
+
+
+def test_an_implausible_state_during_an_experiment_aborts_it_and_is_dropped(
+        ros_context, namespace, spin, wait, call):
+    # On G1 (no input limits) the same state used to make relay_pid publish -1e308.
+    node, plant = make_graph(ros_context, namespace, **FAST)
+    with spin(ros_context, [node, plant]):
+        assert wait(plant.connected)
+        run_until(plant, wait, 20.0)
+        assert trigger(call, plant.start_client).success
+        run_until(plant, wait, 25.0)
+        with plant.lock:
+            plant.inject = [state_message(25.0, [1e308, 1.0])]
+        run_until(plant, wait, 30.0)
+        rec = plant.record()
+        aborted = plant.status('aborted')
+        running = node.controller.experiment_running
+    assert aborted is not None and not running, plant.statuses
+    reason = aborted[1]['reason']
+    assert reason == ('y1 = 1e+308 is beyond the plausible bound +-30.0 of loop 1 '
+                      '(max_abs_output) at t = 25 s: state dropped'), reason
+    assert float(aborted[1]['t_end']) == 24.75 and aborted[1]['t0'] == '20.0'
+    # one command per good state, every one of them sane; the PIDs go on from t = 25 s
+    assert len(rec) == plant.published and rec[-1, 0] == 29.75 and plant.extra_commands == []
+    assert np.all(np.isfinite(rec)) and np.all(np.abs(rec[:, 3:]) < 5.0)
+    cfg = {**config_values('g1.yaml'), **FAST}
+    np.testing.assert_allclose(rec[rec[:, 0] < 25.0], library_record('g1', cfg, 25.0, 20.0),
+                               rtol=0, atol=1e-9)
 
 
 def test_main_runs_until_sigint_and_reports_bad_settings(ros_context):

@@ -51,6 +51,7 @@
       settle_band: 0.005
       safe_min: -1.0
       safe_max: 3.0
+      max_abs_output: 0.0
     loop2:
       kp: -0.1
       ki: 0.0
@@ -76,6 +77,7 @@
       settle_band: 0.005
       safe_min: -2.0
       safe_max: 4.0
+      max_abs_output: 0.0
     settle:
       check: true
       mode: steady

@@ -44,6 +44,7 @@
       settle_band: 0.005
       safe_min: -1.0
       safe_max: 3.0
+      max_abs_output: 0.0
     loop2:
       kp: 0.5
       ki: 0.5
@@ -69,6 +70,7 @@
       settle_band: 0.005
       safe_min: -1.0
       safe_max: 3.0
+      max_abs_output: 0.0
     settle:
       check: true
       mode: steady

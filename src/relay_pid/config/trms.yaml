@@ -54,7 +54,10 @@
 # [-1.7, 1.2] rad: shared/reference/trms-model.md, Model B).  No state for 1 s (100 samples)
 # aborts and switches both motors off (safe_command [0, 0]: the beam swings back to its rest);
 # holding any command of the relay window for that 1 s keeps the beam in the bands (simulated:
-# pitch <= 0.17 rad, yaw >= 0.25 rad).  An experiment ends after 60 s at the latest.
+# pitch <= 0.17 rad, yaw >= 0.25 rad).  An experiment ends after 60 s at the latest.  A state
+# beyond max_abs_output (0: ten times the farther end of the band, 7 rad pitch and 12 rad yaw) is
+# no reading of the rig but a corrupted sample: it is dropped before it reaches the PIDs, and it
+# aborts an experiment.
 #
 # Settle check 'error': |e| <= 0.01 rad on both loops for 5 s (met from 34.6 s on).  Write floats
 # as floats: the parameter types are strict.
@@ -91,6 +94,7 @@
       settle_band: 0.01
       safe_min: -0.7
       safe_max: 0.25
+      max_abs_output: 0.0
     loop2:
       kp: 2.0
       ki: 0.5
@@ -116,6 +120,7 @@
       settle_band: 0.01
       safe_min: -1.0
       safe_max: 1.2
+      max_abs_output: 0.0
     settle:
       check: true
       mode: error

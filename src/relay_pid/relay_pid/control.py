@@ -57,6 +57,14 @@ def _finite(name: str, value, *, allow_none: bool = False) -> Optional[float]:
     return value
 
 
+def _check_states(call: str, values) -> None:
+    """Raise a ValueError naming the first non-finite ``(name, value)`` a call would store."""
+    for name, value in values:
+        if value is not None and not math.isfinite(value):
+            raise ValueError(f'{call} would make the {name} {value!r} (too large a value); '
+                             'the state is unchanged')
+
+
 # --------------------------------------------------------------------------- #
 # PID gains
 # --------------------------------------------------------------------------- #
@@ -359,22 +367,21 @@ class PidController:
         y = _finite('PidController.reset y', y, allow_none=True)
         r = _finite('PidController.reset r', r, allow_none=True)
         g = self._gains
+        rr = None if y is None else (y if r is None else r)
+        w_prev = None if y is None else g.c * rr - y
+        p = 0.0 if y is None else g.kp * (g.b * rr - y)
+        i = 0.0 if u is None else u - self._bias - p
+        _check_states(f'PidController.reset(u={u!r}, y={y!r}, r={r!r})',
+                      (('integral', i), ('derivative sample', w_prev)))
         self._d = 0.0
         self._v = None
         self._u = None
-        self._r = None
-        self._y = None
+        self._r = rr
+        self._y = y
         self._di = 0.0
         self._pending = None      # (u_applied, offset) awaiting anti-windup commit
-        if y is not None:
-            rr = y if r is None else r
-            self._w_prev = g.c * rr - y
-            p = g.kp * (g.b * rr - y)
-            self._r, self._y = rr, y
-        else:
-            self._w_prev = None
-            p = 0.0
-        self._i = 0.0 if u is None else u - self._bias - p
+        self._w_prev = w_prev
+        self._i = i
 
     def update(self, r: float, y: float) -> float:
         """Advance one sample and return the saturated output :math:`u_k`.
@@ -391,25 +398,36 @@ class PidController:
         float
             :math:`u_k = \\mathrm{sat}(v_k)`; :attr:`unsaturated` holds
             :math:`v_k`.
+
+        Raises
+        ------
+        ValueError
+            If ``r`` or ``y`` is not finite, or so large that the error, the integral, the
+            derivative or the output would not be finite (e.g. ``y = 1e308``); the state is
+            then unchanged, so the next update with sane values goes on from the last one.
         """
         r = _finite('PidController.update r', r)
         y = _finite('PidController.update y', y)
-        self._commit()
         g = self._gains
         h = self._dt
+        # Everything is computed before anything is stored: a value that overflows a term
+        # must not leave a NaN or Inf behind, which every later sample would inherit.
         e = r - y
         di = g.ki * h * e
-        self._i += di
+        i = self._committed_integral() + di
         w = g.c * r - y
         if self._w_prev is None:
             d = 0.0
         else:
             tf = g.derivative_filter_time()
             d = (tf * self._d + g.kd * (w - self._w_prev)) / (tf + h)
+        v = self._bias + g.kp * (g.b * r - y) + i + d
+        _check_states(f'PidController.update(r={r!r}, y={y!r})',
+                      (('error', e), ('integral', i), ('derivative', d), ('output', v)))
+        u = self.saturate(v)
+        self._i = i
         self._d = d
         self._w_prev = w
-        v = self._bias + g.kp * (g.b * r - y) + self._i + d
-        u = self.saturate(v)
         self._r, self._y = r, y
         self._di = di
         self._v = v
@@ -435,11 +453,19 @@ class PidController:
         ------
         RuntimeError
             If called before any :meth:`update` since the last reset.
+        ValueError
+            If a value is not finite, or the anti-windup correction it implies would not be;
+            the previous report then stands.
         """
         if self._v is None:
             raise RuntimeError('PidController.track called before update')
         u_applied = _finite('PidController.track u_applied', u_applied)
         offset = _finite('PidController.track offset', offset)
+        # Checked now, not when the correction is applied at the next update: a correction
+        # that overflows would otherwise make every later update fail.
+        _check_states(f'PidController.track(u_applied={u_applied!r}, offset={offset!r})',
+                      (('mismatch', (u_applied - offset) - self._v),
+                       ('integral', self._committed_integral((u_applied, offset)))))
         self._pending = (u_applied, offset)
 
     def set_gains(self, new: PidGains) -> None:
@@ -460,34 +486,50 @@ class PidController:
         """
         if not isinstance(new, PidGains):
             raise ValueError(f'set_gains needs a PidGains instance, got {type(new).__name__}')
-        self._commit()
         old = self._gains
+        i = self._committed_integral()
+        w_prev = self._w_prev
         if self._r is not None:
             r, y = self._r, self._y
-            self._i += old.kp * (old.b * r - y) - new.kp * (new.b * r - y)
-            if self._w_prev is not None:
-                self._w_prev = new.c * r - y
+            i += old.kp * (old.b * r - y) - new.kp * (new.b * r - y)
+            if w_prev is not None:
+                w_prev = new.c * r - y
+        _check_states(f'PidController.set_gains({new!r})',
+                      (('integral', i), ('derivative sample', w_prev)))
+        self._pending = None
+        self._i = i
+        self._w_prev = w_prev
         self._gains = new
 
     # ------------------------------------------------------------------ #
     def _commit(self) -> None:
         """Apply the anti-windup correction for the last update (once)."""
-        if self._pending is None:
-            return
-        u_applied, offset = self._pending
+        self._i = self._committed_integral()
         self._pending = None
+
+    def _committed_integral(self, pending: Optional[Tuple[float, float]] = None) -> float:
+        """Integrator after the anti-windup correction of ``pending`` (default: the one due).
+
+        Changes nothing, so a caller can check the result before storing it.
+        """
+        if pending is None:
+            pending = self._pending
+        if pending is None:
+            return self._i
+        u_applied, offset = pending
         g = self._gains
         if g.ki == 0.0 or self._anti_windup == 'none':
-            return
+            return self._i
         mismatch = (u_applied - offset) - self._v
         if mismatch == 0.0:
-            return
+            return self._i
         if self._anti_windup == 'back_calculation':
             tt = g.tracking_time(self._dt)
-            self._i += self._dt / (tt + self._dt) * mismatch
-        else:  # conditional integration
-            if self._di * mismatch < 0.0:
-                self._i -= self._di
+            return self._i + self._dt / (tt + self._dt) * mismatch
+        # conditional integration
+        if self._di * mismatch < 0.0:
+            return self._i - self._di
+        return self._i
 
 
 # --------------------------------------------------------------------------- #
@@ -632,12 +674,22 @@ class TitoRelayPid:
         Per-loop switch-in delay [s] after the experiment start.
     history : int, default 20000
         Number of recent samples kept for :meth:`is_settled`.
+    max_abs_output : (float, float), default (inf, inf)
+        Per-loop bound on the magnitude of the measured output: a measurement beyond it is
+        no plausible reading of the plant (a corrupted sample), and :meth:`update` refuses it
+        before it reaches any state (see :meth:`check_outputs`).
+
+    Notes
+    -----
+    :meth:`update` and :meth:`track` either complete or raise with every state (PIDs,
+    relays, experiment timing) as it was, so one bad sample never outlives its own update.
     """
 
     def __init__(self, pids: Sequence[PidController], relays: Sequence[Relay],
                  setpoints: SetpointSpec = (0.0, 0.0),
                  pairing: Sequence[Sequence[int]] = ((0, 0), (1, 1)),
-                 relay_delays: Sequence[float] = (0.0, 0.0), history: int = 20000):
+                 relay_delays: Sequence[float] = (0.0, 0.0), history: int = 20000,
+                 max_abs_output: Sequence[float] = (math.inf, math.inf)):
         pids = tuple(pids)
         relays = tuple(relays)
         if len(pids) != 2 or not all(isinstance(p, PidController) for p in pids):
@@ -659,6 +711,7 @@ class TitoRelayPid:
         self._relays = relays
         self._pairing = pairing
         self.relay_delays = relay_delays
+        self.max_abs_output = max_abs_output
         self.set_setpoints(setpoints)
         self._history: deque = deque(maxlen=history)
         self._last_t: Optional[float] = None
@@ -703,6 +756,39 @@ class TitoRelayPid:
         if min(value) < 0.0:
             raise ValueError(f'relay_delays must be >= 0, got {value!r}')
         self._delays = value
+
+    @property
+    def max_abs_output(self) -> Tuple[float, float]:
+        """Per-loop bound on ``|y|`` of the measured output (settable; inf: none)."""
+        return self._max_abs
+
+    @max_abs_output.setter
+    def max_abs_output(self, value: Sequence[float]) -> None:
+        value = tuple(value)
+        if len(value) != 2:
+            raise ValueError(f'max_abs_output needs two values (by loop), got {value!r}')
+        bounds = []
+        for i, v in enumerate(value):
+            if isinstance(v, bool) or not isinstance(v, (Real, np.floating, np.integer)) \
+                    or math.isnan(v) or not v > 0.0:
+                raise ValueError(f'max_abs_output[{i}] must be > 0 (inf: no bound), got {v!r}')
+            bounds.append(float(v))
+        self._max_abs = tuple(bounds)
+
+    def check_outputs(self, y: Sequence[float]) -> np.ndarray:
+        """Return ``y`` as an array, or raise a ValueError naming the implausible value.
+
+        A measurement must be two finite values, each loop's within
+        ``|y| <= max_abs_output``; nothing is changed either way.
+        """
+        y = np.asarray(y, dtype=float).reshape(-1)
+        if y.shape != (2,) or not np.all(np.isfinite(y)):
+            raise ValueError(f'update y must be two finite values, got {y!r}')
+        for i, (m, _) in enumerate(self._pairing):
+            if abs(y[m]) > self._max_abs[i]:
+                raise ValueError(f'y{m + 1} = {float(y[m])!r} is beyond the plausible bound '
+                                 f'+-{self._max_abs[i]!r} of loop {i + 1} (max_abs_output)')
+        return y
 
     @property
     def experiment_running(self) -> bool:
@@ -827,36 +913,55 @@ class TitoRelayPid:
             Applied inputs ``(u[0], u[1])`` after limits.
         relay_active : bool
             True if at least one relay was in at this update.
+
+        Raises
+        ------
+        ValueError
+            If ``t`` goes back, ``y`` is not two finite values or is beyond
+            :attr:`max_abs_output`, or a loop's PID refuses the sample; nothing has changed
+            then.
         """
         t = _finite('update t', t)
-        y = np.asarray(y, dtype=float).reshape(-1)
-        if y.shape != (2,) or not np.all(np.isfinite(y)):
-            raise ValueError(f'update y must be two finite values, got {y!r}')
+        y = self.check_outputs(y)
         if self._last_t is not None and t < self._last_t:
             raise ValueError(f'update t={t!r} is before the last update t={self._last_t!r}; '
                              'call reset() to restart the clock')
         r = self.setpoint(t)
         tol = 1e-6 * self.dt
+        active = list(self._active)
+        starts = list(self._relay_start)
+        t0 = self._t0
+        joining = []
         if self._armed_at is not None:
             for i in range(2):
-                if not self._active[i] and t >= self._armed_at + self._delays[i] - tol \
+                if not active[i] and t >= self._armed_at + self._delays[i] - tol \
                         and (self._last_t is None or t > self._last_t):
-                    self._active[i] = True
-                    self._relay_start[i] = t
-                    self._relays[i].reset()
-                    if self._t0 is None:
-                        self._t0 = t
-        u = np.zeros(2)
-        errors = []
-        for i, (m, a) in enumerate(self._pairing):
-            pid = self._pids[i]
-            pid.update(r[m], y[m])
-            e = r[m] - y[m]
-            errors.append(abs(e))
-            rel = self._relays[i](e) if self._active[i] else 0.0
-            ui = pid.saturate(pid.unsaturated + rel)
-            pid.track(ui, offset=rel)
-            u[a] = ui
+                    active[i] = True
+                    starts[i] = t
+                    joining.append(i)
+                    if t0 is None:
+                        t0 = t
+        saved = self._save_loops()
+        try:
+            for i in joining:
+                self._relays[i].reset()
+            u = np.zeros(2)
+            errors = []
+            for i, (m, a) in enumerate(self._pairing):
+                pid = self._pids[i]
+                pid.update(r[m], y[m])
+                e = r[m] - y[m]
+                errors.append(abs(e))
+                rel = self._relays[i](e) if active[i] else 0.0
+                ui = pid.saturate(pid.unsaturated + rel)
+                pid.track(ui, offset=rel)
+                u[a] = ui
+        except ValueError:
+            self._restore_loops(saved)
+            raise
+        self._active = active
+        self._relay_start = starts
+        self._t0 = t0
         self._history.append((t, errors[0], errors[1]))
         self._last_t = t
         self._last_u = u.copy()
@@ -872,9 +977,25 @@ class TitoRelayPid:
         u_applied = np.asarray(u_applied, dtype=float).reshape(-1)
         if u_applied.shape != (2,) or not np.all(np.isfinite(u_applied)):
             raise ValueError(f'track u_applied must be two finite values, got {u_applied!r}')
-        for i, (_, a) in enumerate(self._pairing):
-            rel = self._relays[i].output if self._active[i] else 0.0
-            self._pids[i].track(u_applied[a], offset=rel or 0.0)
+        saved = self._save_loops()
+        try:
+            for i, (_, a) in enumerate(self._pairing):
+                rel = self._relays[i].output if self._active[i] else 0.0
+                self._pids[i].track(u_applied[a], offset=rel or 0.0)
+        except ValueError:
+            self._restore_loops(saved)
+            raise
+
+    def _save_loops(self) -> list:
+        # Every attribute of the PIDs and relays is an immutable value (float, None, tuple,
+        # frozen PidGains), so a shallow copy of each instance's dict is a full snapshot.
+        return [(obj, dict(vars(obj))) for obj in self._pids + self._relays]
+
+    @staticmethod
+    def _restore_loops(saved: list) -> None:
+        for obj, state in saved:
+            vars(obj).clear()
+            vars(obj).update(state)
 
     def is_settled(self, band: Union[float, Sequence[float]], time: float) -> bool:
         """Whether both loop errors stayed within ``band`` for the last ``time`` s.

@@ -19,8 +19,11 @@ Interface (all names relative, so the node runs under a namespace):
 * parameters: see :data:`PARAMETERS` (each with a descriptor; gains, setpoints, relay, settle and
   safety settings can be changed at run time through the standard parameter services).
 
-A state with the wrong number of positions, NaN or Inf, or a repeated stamp is dropped with a
-throttled warning: no command is published for it, and it does not feed the watchdog.
+A state with the wrong number of positions, NaN or Inf, a position beyond the loop's
+``max_abs_output`` (no plausible reading: a corrupted sample), or a repeated stamp is dropped with
+a throttled warning: no command is published for it, it does not feed the watchdog, and it never
+reaches the controller's state.  A position beyond ``max_abs_output`` during an experiment also
+aborts it, as any position outside the safe band does.
 
 The watchdog runs on the steady clock (wall time), whatever ``use_sim_time`` says: under sim
 time, a simulator that dies stops ``/clock`` too, and a timer or an age measured on the node's
@@ -62,7 +65,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 __all__ = ['PARAMETERS', 'RelayPidNode', 'controller_from_parameters', 'default_parameters',
-           'main']
+           'main', 'max_abs_outputs']
 
 LOOPS = ('loop1', 'loop2')
 SETPOINT_KINDS = ('constant', 'step', 'mixed_sinusoid')
@@ -71,6 +74,13 @@ STATUS_NAME = 'relay_experiment'
 INF = math.inf
 #: Longest settle.time the 'error' settle check can look back over (sets the history kept).
 MAX_SETTLE_TIME = 600.0
+#: Derived max_abs_output: this many times the farther end of the loop's safe band.
+PLAUSIBLE_FACTOR = 10.0
+#: Derived max_abs_output of a loop whose safe band is unbounded.
+PLAUSIBLE_UNBOUNDED = 1e6
+#: Bound of the gains, the relay settings and u_bias.  The shipped gains are at most 5 and the
+#: relays at most 0.3; beyond 1e3 a setting is a typo, not a design.
+SETTING_LIMIT = 1e3
 
 _DOUBLE = ParameterType.PARAMETER_DOUBLE
 _INTEGER = ParameterType.PARAMETER_INTEGER
@@ -89,11 +99,12 @@ def _loop_parameters(loop, kp, relay_height, relay_sign, safe_band):
     n = loop[-1]
     return {
         f'{loop}.kp': _p(_DOUBLE, kp, f'proportional gain of loop {n} (any sign: negative for a '
-                         'negative process gain); changed bumplessly at run time', -1e6, 1e6),
+                         'negative process gain); changed bumplessly at run time',
+                         -SETTING_LIMIT, SETTING_LIMIT),
         f'{loop}.ki': _p(_DOUBLE, 0.0, f'integral gain of loop {n} [u/(e s)]; changed bumplessly',
-                         -1e6, 1e6),
+                         -SETTING_LIMIT, SETTING_LIMIT),
         f'{loop}.kd': _p(_DOUBLE, 0.0, f'derivative gain of loop {n} [u s/e], filtered with '
-                         'Tf = |kd/(kp n)|; changed bumplessly', -1e6, 1e6),
+                         'Tf = |kd/(kp n)|; changed bumplessly', -SETTING_LIMIT, SETTING_LIMIT),
         f'{loop}.b': _p(_DOUBLE, 1.0, f'setpoint weight of the proportional term of loop {n}',
                         0.0, 1.0),
         f'{loop}.c': _p(_DOUBLE, 0.0, f'setpoint weight of the derivative term of loop {n} '
@@ -104,12 +115,13 @@ def _loop_parameters(loop, kp, relay_height, relay_sign, safe_band):
         f'{loop}.u_max': _p(_DOUBLE, INF, f'upper limit of the input driven by loop {n}',
                             -INF, INF, read_only=True),
         f'{loop}.u_bias': _p(_DOUBLE, 0.0, f'PID output bias u0 of loop {n} (feedforward)',
-                             -1e6, 1e6, read_only=True),
+                             -SETTING_LIMIT, SETTING_LIMIT, read_only=True),
         f'{loop}.setpoint': _p(_DOUBLE, 1.0, f'setpoint of the output measured by loop {n} '
-                               "(kind 'constant'; the value after the step for 'step')",
-                               -1e6, 1e6),
+                               "(kind 'constant'; the value after the step for 'step'); within "
+                               f'+-{loop}.max_abs_output', -1e6, 1e6),
         f'{loop}.setpoint_before_step': _p(_DOUBLE, 0.0, f'setpoint of loop {n} before '
-                                           "setpoint.step_time (kind 'step')", -1e6, 1e6),
+                                           "setpoint.step_time (kind 'step'); within "
+                                           f'+-{loop}.max_abs_output', -1e6, 1e6),
         f'{loop}.step_delay': _p(_DOUBLE, 0.0, f'loop {n} steps its setpoint this long after '
                                  "setpoint.step_time (kind 'step') [s]", 0.0, 1e6),
         f'{loop}.probe_step.time': _p(_DOUBLE, 0.0, f'time of a second, small setpoint step of '
@@ -119,11 +131,13 @@ def _loop_parameters(loop, kp, relay_height, relay_sign, safe_band):
                                       'none): excites the static gains at the operating point',
                                       -1e6, 1e6),
         f'{loop}.relay.height': _p(_DOUBLE, relay_height, f'relay height d > 0 of loop {n} '
-                                   '(not while an experiment runs)', 0.0, 1e6),
+                                   '(not while an experiment runs); with finite input limits '
+                                   'below half their span (u_max - u_min) / 2', 0.0,
+                                   SETTING_LIMIT),
         f'{loop}.relay.hysteresis': _p(_DOUBLE, 0.0, f'relay hysteresis half-width of loop {n}',
-                                       0.0, 1e6),
+                                       0.0, SETTING_LIMIT),
         f'{loop}.relay.bias': _p(_DOUBLE, 0.0, f'relay output bias of loop {n} (asymmetric '
-                                 'relay: output bias +- height)', -1e6, 1e6),
+                                 'relay: output bias +- height)', -SETTING_LIMIT, SETTING_LIMIT),
         f'{loop}.relay.sign': _p(_INTEGER, relay_sign, f'sign (+1/-1) of the process gain seen '
                                  f'by loop {n}', -1, 1),
         f'{loop}.relay.delay': _p(_DOUBLE, 0.0, f'switch-in delay of the relay of loop {n} '
@@ -135,6 +149,11 @@ def _loop_parameters(loop, kp, relay_height, relay_sign, safe_band):
                                -INF, INF),
         f'{loop}.safe_max': _p(_DOUBLE, safe_band[1], f'upper end of the safe band of the output '
                                f'measured by loop {n}', -INF, INF),
+        f'{loop}.max_abs_output': _p(_DOUBLE, 0.0, f'largest plausible |y| of the output measured '
+                                     f'by loop {n}: a state beyond it is dropped (and aborts an '
+                                     f'experiment); 0 = {PLAUSIBLE_FACTOR:g} x the farther end of '
+                                     f'the safe band ({PLAUSIBLE_UNBOUNDED:g} if the band is '
+                                     'unbounded)', 0.0, 1e12),
     }
 
 
@@ -240,6 +259,27 @@ def _setpoints(values, pairing):
     return step_setpoint(tuple(times), before, after, tuple(probe_times), tuple(probe_sizes))
 
 
+def max_abs_outputs(values):
+    """
+    Return the plausible bound on |y| of each loop's measured output (by loop).
+
+    ``{loop}.max_abs_output`` if set (> 0), else derived from the loop's safe band: a reading
+    this far beyond the band the experiment must stay in is a corrupted sample, not the plant.
+    """
+    bounds = []
+    for loop in LOOPS:
+        given = values[f'{loop}.max_abs_output']
+        if given > 0.0:
+            bounds.append(float(given))
+            continue
+        ends = (values[f'{loop}.safe_min'], values[f'{loop}.safe_max'])
+        if all(math.isfinite(v) for v in ends):
+            bounds.append(PLAUSIBLE_FACTOR * max(abs(v) for v in ends))
+        else:
+            bounds.append(PLAUSIBLE_UNBOUNDED)
+    return tuple(bounds)
+
+
 def _check_other(values):
     """Validate what neither the descriptors nor relay_pid.control check."""
     if values['anti_windup'] not in ANTI_WINDUP_MODES:
@@ -255,6 +295,27 @@ def _check_other(values):
         lo, hi = values[f'{loop}.safe_min'], values[f'{loop}.safe_max']
         if not lo < hi:
             raise ValueError(f'{loop}: safe_min < safe_max is required, got [{lo!r}, {hi!r}]')
+    for loop, bound in zip(LOOPS, max_abs_outputs(values)):
+        # A bound inside the safe band would drop readings the band accepts.
+        ends = [abs(v) for v in (values[f'{loop}.safe_min'], values[f'{loop}.safe_max'])
+                if math.isfinite(v)]
+        if ends and bound < max(ends):
+            raise ValueError(f'{loop}: max_abs_output {bound!r} must be at least the farther end '
+                             f'of the safe band, {max(ends)!r} (0: derived from the band)')
+        after = values[f'{loop}.setpoint']
+        size = values[f'{loop}.probe_step.size']
+        for name, r in ((f'{loop}.setpoint', after),
+                        (f'{loop}.setpoint_before_step', values[f'{loop}.setpoint_before_step']),
+                        (f'{loop}.setpoint + probe_step.size', after + size)):
+            if not abs(r) <= bound:
+                raise ValueError(f'{name} = {r!r} is beyond the plausible bound +-{bound!r} of '
+                                 f'the output (max_abs_output): no reading could reach it')
+        lo, hi = values[f'{loop}.u_min'], values[f'{loop}.u_max']
+        height = values[f'{loop}.relay.height']
+        if math.isfinite(hi - lo) and not height < 0.5 * (hi - lo):
+            raise ValueError(f'{loop}: relay.height {height!r} must be below half the input '
+                             f'range (u_max - u_min) / 2 = {0.5 * (hi - lo)!r}: a relay this '
+                             'tall reaches a limit at every PID output')
 
 
 def controller_from_parameters(values):
@@ -283,7 +344,7 @@ def controller_from_parameters(values):
     history = min(int(math.ceil(MAX_SETTLE_TIME / dt)) + 2, 2_000_000)
     return TitoRelayPid(pids, relays, _setpoints(v, pairing), pairing=pairing,
                         relay_delays=[v[f'{loop}.relay.delay'] for loop in LOOPS],
-                        history=history)
+                        history=history, max_abs_output=max_abs_outputs(v))
 
 
 def _stamp_seconds(stamp):
@@ -431,6 +492,18 @@ class RelayPidNode(Node):
                 return
             t = _stamp_seconds(msg.header.stamp)
             c = self._controller
+            try:
+                c.check_outputs(y)
+            except ValueError as exc:
+                # Before anything else: an implausible reading must not restart the clock,
+                # feed the watchdog or reach the PIDs, but it does end an experiment.
+                reason = f'{exc} at t = {t:.6g} s: state dropped'
+                if c.experiment_running or self._start_pending:
+                    self._abort(reason, msg.header.stamp)
+                else:
+                    self.get_logger().warning(f'dropped a state: {reason}',
+                                              throttle_duration_sec=2.0)
+                return
             last = c.last_time
             if last is not None and t < last:
                 self._restart(t, last, msg.header.stamp)
@@ -667,6 +740,8 @@ class RelayPidNode(Node):
                     n.endswith(('.setpoint', '.setpoint_before_step', '.step_delay',
                                 '.probe_step.time', '.probe_step.size')) for n in names):
                 c.set_setpoints(_setpoints(self._values, self._pairing))
+            if any(n.endswith(('.safe_min', '.safe_max', '.max_abs_output')) for n in names):
+                c.max_abs_output = max_abs_outputs(self._values)
             if any('.relay.' in n and old.get(n) != self._values[n] for n in names):
                 self._publish_status(self._stamp_now())
 

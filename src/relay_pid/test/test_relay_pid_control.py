@@ -8,6 +8,7 @@ import pytest
 
 import relay_pid.control as control
 from relay_pid.control import PidController, PidGains, Relay, TitoRelayPid
+from relay_pid.presets import make_controller
 
 
 def test_doctests():
@@ -397,3 +398,127 @@ def test_is_settled():
     assert not c.is_settled((0.06, -0.0 + 1e-12), 10.0)
     with pytest.raises(ValueError, match='band must be finite and >= 0'):
         c.is_settled(-1.0, 1.0)
+
+
+# --------------------------------------------------------------------------- #
+# Huge and non-finite samples: refused, and the state is as it was
+# --------------------------------------------------------------------------- #
+def _trms_pid():
+    # The TRMS pitch loop (relay_pid.presets): kd != 0 makes a huge sample overflow the
+    # derivative, which used to leave a NaN in the integrator through the anti-windup.
+    return PidController(PidGains(kp=1.0, ki=1.0, kd=3.0, n=100.0), 0.01,
+                         u_min=-2.5, u_max=2.5)
+
+
+def _run(pid, ys, r=-0.137):
+    out = []
+    for y in ys:
+        out.append(pid.update(r, y))
+        pid.track(out[-1])
+    return out
+
+
+def _state(obj):
+    return dict(vars(obj))
+
+
+@pytest.mark.parametrize('bad, match', [
+    (1e308, r'update\(r=-0.137, y=1e\+308\) would make the derivative -inf'),
+    (-1e308, r'y=-1e\+308\) would make the derivative inf'),
+    (math.nan, 'update y must be finite, got nan'),
+    (math.inf, 'update y must be finite, got inf'),
+])
+def test_a_huge_or_non_finite_measurement_is_refused_and_changes_nothing(bad, match):
+    pid, twin = _trms_pid(), _trms_pid()
+    ys = [-0.5, -0.45, -0.4, -0.38]
+    _run(pid, ys)
+    _run(twin, ys)
+    before = _state(pid)
+    with pytest.raises(ValueError, match=match):
+        pid.update(-0.137, bad)
+    assert _state(pid) == before
+    # the next sane samples go on exactly as if the bad one never came
+    assert _run(pid, [-0.36, -0.35]) == _run(twin, [-0.36, -0.35])
+    assert math.isfinite(pid.integral) and math.isfinite(pid.derivative)
+
+
+def test_an_overflowing_integral_increment_is_refused_naming_the_integral():
+    pid = PidController(PidGains(kp=0.0, ki=10.0), dt=1.0)
+    pid.update(0.0, 1.0)
+    before = _state(pid)
+    with pytest.raises(ValueError, match=r'y=-1e\+308\) would make the integral inf'):
+        pid.update(0.0, -1e308)
+    assert _state(pid) == before and pid.integral == -10.0
+
+
+def test_track_set_gains_and_reset_refuse_values_that_overflow_the_state():
+    pid = PidController(PidGains(kp=1.0, ki=1.0), dt=0.1)
+    pid.update(1.0, 0.0)
+    pid.track(1.0)
+    before = _state(pid)
+    # the anti-windup correction would be inf: refused now, not at the next update
+    with pytest.raises(ValueError, match=r'track\(u_applied=-1e\+308, offset=1e\+308\) would '
+                                         'make the mismatch -inf'):
+        pid.track(-1e308, offset=1e308)
+    assert _state(pid) == before
+    pid.update(1.0, -1e308)                       # finite, if absurd: no overflow yet
+    pid.track(pid.output)
+    before = _state(pid)
+    with pytest.raises(ValueError, match=r'set_gains\(.*\) would make the integral -inf'):
+        pid.set_gains(PidGains(kp=1e3, ki=1.0))
+    assert _state(pid) == before
+    with pytest.raises(ValueError, match=r'reset\(u=0.0, y=-1e\+308, r=1e\+308\) would make '
+                                         'the integral -inf'):
+        pid.reset(u=0.0, y=-1e308, r=1e308)
+    assert _state(pid) == before
+
+
+def _trms_tito(max_abs_output=(math.inf, math.inf)):
+    c = make_controller('TRMS')
+    c.max_abs_output = max_abs_output
+    return c
+
+
+def _tito_state(c):
+    return ([_state(p) for p in c.pids], [_state(r) for r in c.relays], c.relay_states,
+            c.relay_start_times, c.t0, c.last_time, len(c._history))
+
+
+def test_tito_update_refuses_a_huge_sample_with_both_loops_unchanged():
+    # the bad sample is the one at which the relays would join: they must not have joined
+    c, twin = _trms_tito(), _trms_tito()
+    y = [(-0.5369, 0.0), (-0.53, 0.001), (-0.52, 0.002)]
+    for cc in (c, twin):
+        for k, yk in enumerate(y):
+            cc.update(k * 0.01, yk)
+        cc.start_experiment(0.025)
+    before = _tito_state(c)
+    # loop 2 overflows after loop 1 has been updated: loop 1 is rolled back too
+    with pytest.raises(ValueError, match=r'y=1e\+308\) would make the derivative'):
+        c.update(0.03, [-0.51, 1e308])
+    assert _tito_state(c) == before and c.t0 is None
+    for k in range(3, 8):
+        u, _ = c.update(k * 0.01, [-0.51, 0.003])
+        v, _ = twin.update(k * 0.01, [-0.51, 0.003])
+        assert np.all(np.isfinite(u)) and u.tolist() == v.tolist()
+    assert c.t0 == twin.t0 == 0.03
+
+
+def test_tito_max_abs_output_refuses_implausible_samples_before_any_state():
+    c = _trms_tito(max_abs_output=(7.0, 12.0))
+    c.update(0.0, [-0.5369, 0.0])
+    before = _tito_state(c)
+    # 1e3 rad overflows nothing, but no pitch reading can be that: refused by the bound
+    for y, match in (([1e3, 0.0], r'y1 = 1000.0 is beyond the plausible bound \+-7.0 of loop 1'),
+                     ([0.0, -12.5], r'y2 = -12.5 is beyond the plausible bound \+-12.0 of loop 2'),
+                     ([0.0, 1e308], r'y2 = 1e\+308 is beyond')):
+        with pytest.raises(ValueError, match=match):
+            c.update(0.01, y)
+        assert _tito_state(c) == before
+    assert c.update(0.01, [-7.0, 12.0])[0].tolist() == [2.5, -2.5]   # at the bound: accepted
+    with pytest.raises(ValueError, match=r'max_abs_output\[1\] must be > 0 \(inf: no bound\), '
+                                         'got 0.0'):
+        c.max_abs_output = (1.0, 0.0)
+    with pytest.raises(ValueError, match='max_abs_output needs two values'):
+        c.max_abs_output = (1.0,)
+    assert c.max_abs_output == (7.0, 12.0)
