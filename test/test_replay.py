@@ -191,6 +191,56 @@ def test_a_replayed_bag_gives_the_live_recorder_the_bag_s_record_and_a_model_of_
           + ', '.join(f'{g} {e:.3f}' for g, e in errors.items()))
 
 
+class Counter(Node):
+    """Counts what a replay in another process delivers, and keeps the state stamps."""
+
+    def __init__(self, context, namespace):
+        super().__init__('counter', context=context, namespace=namespace)
+        self.lock = threading.Lock()
+        self.stamps, self.commands, self.statuses = [], 0, 0
+        deep = QoSProfile(depth=10_000, reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(JointState, 'state', self._on_state, deep)
+        self.create_subscription(Float64MultiArray, 'command', self._on_command, deep)
+        self.create_subscription(DiagnosticArray, 'experiment_status', self._on_status, LATCHED)
+
+    def _on_state(self, msg):
+        with self.lock:
+            self.stamps.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+
+    def _on_command(self, msg):
+        with self.lock:
+            self.commands += 1
+
+    def _on_status(self, msg):
+        with self.lock:
+            self.statuses += 1
+
+
+def test_a_replay_at_rate_0_reaches_a_reader_in_another_process_at_once(
+        ros_context, spin, wait, g1_bag):
+    # A reader in another process acknowledges at the writer's heartbeat pace (3 s by default):
+    # a wait after each message made the 3442-message sample bag take about 2.9 h.  With the
+    # replay's 1 ms heartbeats this bag takes tens of seconds, every message in order.
+    bag, record = g1_bag
+    namespace = '/replayed_across'
+    counter = Counter(ros_context, namespace)
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(ros_context.get_domain_id())}
+    n = int(round(T0 / H)) + SAMPLES + AFTER
+    with spin(ros_context, [counter]):
+        started = time.monotonic()
+        done = subprocess.run([sys.executable, '-m', 'fracid_ros.replay', str(bag), '--rate', '0',
+                               '--namespace', namespace], capture_output=True, text=True,
+                              timeout=300, env=env)
+        elapsed = time.monotonic() - started
+        assert done.returncode == 0, done.stderr
+        assert wait(lambda: len(counter.stamps) == n and counter.commands == n, 10.0), \
+            (len(counter.stamps), counter.commands, done.stderr)
+    np.testing.assert_array_equal(counter.stamps, record.t[:n])
+    assert counter.statuses >= 1
+    assert elapsed < 120.0, (elapsed, done.stderr)
+    print(f'\nrate 0 across processes: {2 * n + 3} messages in {elapsed:.1f} s')
+
+
 def test_a_late_subscriber_gets_the_latched_status_of_a_replay(ros_context, spin, wait, g1_bag):
     bag, _ = g1_bag
     topics, messages = bag_io.read_messages(bag)
