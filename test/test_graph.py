@@ -347,10 +347,12 @@ def test_relay_pid_ends_done_because_the_recorder_stopped_the_experiment(g1_grap
     assert run.pid_status == 'done'
     assert [m for m, _ in run.probe.states('experiment_status')] == ['idle', 'running', 'done']
     assert run.done['t0'] == run.running['t0'] and run.done.get('reason', '') == ''
-    # stopped right after the last sample of the window (the lockstep goes on meanwhile)
+    # stopped after the last sample of the window, long before max_duration (600 s after t0)
+    # would abort it; the lockstep runs on during the recorder's reorder_delay and the service
+    # call (36 s of sim time seen on a busy machine)
     t_end = float(run.done['t_end'])
     assert run.data[0, -1] <= t_end <= run.sim_at_end
-    assert t_end - run.data[0, -1] < 30.0, t_end
+    assert t_end - run.data[0, -1] < 120.0, t_end
 
 
 # --------------------------------------------------------------------------- four processes
