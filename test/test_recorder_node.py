@@ -520,6 +520,34 @@ def test_parameters_have_descriptors_and_are_checked_at_run_time(ros_context):
     assert not read_only.successful and not clock.successful
 
 
+def test_at_run_time_the_bags_stay_inside_the_directory_the_recorder_started_with(
+        ros_context, tmp_path):
+    # Anyone on the DDS domain can set parameters: a remote bag_directory of ../outside with a
+    # bag_prefix of .. created directories outside the bag folder.
+    root = tmp_path / 'bags'
+    (tmp_path / 'elsewhere').mkdir()
+    (root).mkdir()
+    (root / 'escape').symlink_to(tmp_path / 'elsewhere')
+    node = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter('bag_directory', value=str(root))])
+    try:
+        answers = {value: node.set_parameters([Parameter('bag_directory', value=value)])[0]
+                   for value in (str(root / '..' / 'outside'), '/tmp', str(root / 'escape'),
+                                 str(root / 'day2'), str(root))}
+        prefixes = {value: node.set_parameters([Parameter('bag_prefix', value=value)])[0]
+                    for value in ('..', '.hidden', 'a\\b', 'run_2')}
+        assert node.get_parameter('bag_directory').value == str(root)
+    finally:
+        node.destroy_node()
+    for value in (str(root / '..' / 'outside'), '/tmp', str(root / 'escape')):
+        assert not answers[value].successful and 'is outside' in answers[value].reason, value
+    assert answers[str(root / 'day2')].successful and answers[str(root)].successful
+    for value in ('..', '.hidden', 'a\\b'):
+        assert not prefixes[value].successful and 'bag_prefix' in prefixes[value].reason, value
+    assert prefixes['run_2'].successful
+    assert not (tmp_path / 'outside').exists() and not any((tmp_path / 'elsewhere').iterdir())
+
+
 def test_main_runs_until_sigint_and_reports_bad_settings(ros_context, tmp_path):
     env = {**os.environ, 'ROS_DOMAIN_ID': str(ros_context.get_domain_id())}
     code = 'import sys; from fracid_ros.recorder_node import main; sys.exit(main())'

@@ -146,8 +146,9 @@ def _check(values):
     if not str(values['bag_directory']).strip():
         raise ValueError('bag_directory must not be empty')
     prefix = str(values['bag_prefix'])
-    if not prefix.strip() or '/' in prefix:
-        raise ValueError(f'bag_prefix must be a non-empty name without /; got {prefix!r}')
+    if not prefix.strip() or '/' in prefix or '\\' in prefix or prefix.startswith('.'):
+        raise ValueError(f'bag_prefix must be a non-empty name without / that does not start '
+                         f'with a dot; got {prefix!r}')
     clock = values['pairing_clock']
     if clock not in bag_io.PAIRING_CLOCKS:
         raise ValueError(f'pairing_clock must be publish or receive; got {clock!r}')
@@ -204,6 +205,7 @@ class RecorderNode(Node):
         self._values = {name: self.declare_parameter(name, default, descriptor).value
                         for name, (default, descriptor) in PARAMETERS.items()}
         _check(self._values)
+        self._bag_root = Path(self._values['bag_directory']).resolve()
         self._seq = itertools.count()
         self._incoming = []           # heap of events waiting for reorder_delay to pass
         self._last_released = (0, 0, 0)
@@ -262,9 +264,25 @@ class RecorderNode(Node):
         values.update({p.name: p.value for p in params})
         try:
             _check(values)
+            if any(p.name == 'bag_directory' for p in params):
+                self._inside_bag_root(values['bag_directory'])
         except (ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
+
+    def _inside_bag_root(self, directory):
+        """
+        Refuse a bag directory outside the one the node started with.
+
+        A parameter change comes from anyone on the DDS domain (these wheels have no DDS
+        security): at run time the bags may move into a subdirectory of the configured root,
+        never out of it (no ``..``, no other absolute path).
+        """
+        wanted = Path(directory).resolve()     # as the bag is opened: from the working directory
+        if wanted != self._bag_root and self._bag_root not in wanted.parents:
+            raise ValueError(f'bag_directory {directory!r} is outside {self._bag_root} (the '
+                             'directory the recorder started with); at run time the bags stay '
+                             'inside it')
 
     def _apply_parameters(self, params):
         with self._lock:

@@ -224,6 +224,8 @@ def run(args) -> int:
         return 2
     if args.rate == 0.0:
         _fast_heartbeats()
+    import os
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')   # as the nodes do
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 

@@ -22,6 +22,7 @@ only the entry functions at the end differ.
 """
 
 import importlib
+import os
 import signal
 import sys
 import threading
@@ -110,6 +111,10 @@ def _run(stop, node, name, args):
     stop.importing = False
     if stop.signal is not None:
         return 0
+    # Discovery stays on this host unless the user widens it (ROS_AUTOMATIC_DISCOVERY_RANGE=
+    # SUBNET, or ROS_STATIC_PEERS): anyone on the DDS domain can call the nodes' services and
+    # set their parameters, and these wheels have no DDS security.
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except RuntimeError as error:   # rcl's RCLError, e.g. an unreadable --params-file
