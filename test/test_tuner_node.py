@@ -9,6 +9,7 @@ parameter service whether or not it controls anything); a probe publishes the id
 import json
 import pathlib
 import re
+import time
 import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -61,14 +62,15 @@ class Probe(Node):
 def graph(context, namespace, **tuner_params):
     relay_pid = RelayPidNode(context=context, namespace=namespace,
                              cli_args=['--ros-args', '--params-file', str(CONFIG / 'g1.yaml')])
-    params = {'maxiter': 15, **tuner_params}
+    # the probe plays the identifier
+    params = {'maxiter': 15, 'model_source': 'probe', **tuner_params}
     tuner = TunerNode(context=context, namespace=namespace,
                       parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
     return relay_pid, tuner, Probe(context, namespace)
 
 
 def test_a_model_retunes_relay_pid_through_set_parameters(ros_context, namespace, spin, wait):
-    relay_pid, tuner, probe = graph(ros_context, namespace)
+    relay_pid, tuner, probe = graph(ros_context, namespace, apply=True)
     with spin(ros_context, [relay_pid, tuner, probe]):
         probe.model_pub.publish(g1_event(namespace + '/identifier'))
         assert wait(lambda: probe.results or 'failed' in probe.states, timeout=90.0), 'no tuning_result'
@@ -102,6 +104,18 @@ def test_a_design_that_misses_a_limit_keeps_the_old_gains_and_says_why(ros_conte
         assert relay_pid.get_parameter('loop2.kp').value == -0.1
 
 
+def test_a_model_from_a_node_that_is_not_the_identifier_is_not_designed_on(ros_context, namespace, spin,
+                                                                          wait):
+    # The probe publishes models, but the tuner takes them from `identifier` only.
+    relay_pid, tuner, probe = graph(ros_context, namespace, model_source='identifier', apply=True)
+    with spin(ros_context, [relay_pid, tuner, probe]):
+        assert wait(lambda: tuner.count_publishers(tuner._model_sub.topic_name) >= 1)
+        probe.model_pub.publish(g1_event(namespace + '/identifier'))      # self-reported name
+        time.sleep(1.0)
+        assert not probe.results and set(probe.states) <= {'idle'}, probe.states
+        assert tuner.get_parameter('model_source').value == 'identifier'
+
+
 def test_loops_from_relay_pid_parameters():
     values = {'sample_time': 0.25, 'pairing': [1, 1, 0, 0], 'anti_windup': 'conditional'}
     for i in (1, 2):
@@ -117,7 +131,8 @@ def test_loops_from_relay_pid_parameters():
 
 
 def test_an_autotune_after_a_design_on_an_arriving_model_runs_at_the_defaults(ros_context, namespace, spin, wait, call):
-    # The defaults (auto: true) design on the arriving model first; the autotune that follows
+    # The defaults (auto: true) design on the arriving model first, and keep the running gains
+    # (apply: false; a design on an arriving model is unverified); the autotune that follows
     # must then run its sequence (here it cannot start an experiment: no plant) and say so,
     # not fail because the design had replaced one of the node's methods by a string.
     relay_pid, tuner, probe = graph(ros_context, namespace, **{'autotune.start_timeout': 2.0,
@@ -130,7 +145,8 @@ def test_an_autotune_after_a_design_on_an_arriving_model_runs_at_the_defaults(ro
         probe.model_pub.publish(g1_event(namespace + '/identifier'))
         assert wait(lambda: probe.states and probe.states[-1] in ('applied', 'kept', 'failed'), timeout=90.0), \
             probe.states
-        assert probe.states[-1] == 'applied', probe.states
+        assert probe.states[-1] == 'kept', probe.states
+        assert 'the apply parameter is false' in reasons[-1], reasons
         answer = call(autotune, Trigger.Request())
         assert answer.success, answer.message
         assert wait(lambda: probe.states[-1] in ('failed', 'restored', 'kept'), timeout=60.0), probe.states

@@ -30,7 +30,10 @@ Interface (all names relative):
   constraint, or ``apply`` false: the old gains stay), ``restored``, ``failed``; ``values`` hold
   ``reason``.
 * services ``tune`` (std_srvs/Trigger): design again on the last model; ``autotune``: below.
-* parameters: ``relay_pid``, ``auto`` (design on each new model), ``apply``, ``ms_max``,
+* parameters: ``relay_pid``, ``model_source`` (the identifier's node name: ``model`` is taken
+  only while no other node publishes it), ``auto`` (design on each new model), ``apply``
+  (false by default: apply a design on an arriving model or ``tune``; the autotune verifies on
+  the plant and applies what measures better either way), ``ms_max``,
   ``overshoot_max``, ``saturation_max`` (0: 5 % of a step segment), ``structure``,
   ``setpoint_weights`` (design b and c too), ``steps``
   (the step sizes by loop; empty: relay_pid's setpoint steps), ``segment`` (0: from the model),
@@ -226,9 +229,16 @@ class TunerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('tuner', **kwargs)
         self._relay_pid = self.declare_parameter('relay_pid', 'relay_pid').value
+        self._model_source = self.declare_parameter('model_source', 'identifier', ParameterDescriptor(
+            description='the node whose models are taken (a name relative to this node\'s namespace, or '
+                        'absolute): a model topic with any other publisher is not designed on',
+            read_only=True)).value
         self.declare_parameter('auto', True, ParameterDescriptor(description='design on each new model'))
-        self.declare_parameter('apply', True, ParameterDescriptor(description='apply gains that meet every '
-                                                                              'constraint'))
+        # Opt-in: a design on an arriving model is unverified (the autotune measures its gains and
+        # keeps them only when they prove better, whatever this says).
+        self.declare_parameter('apply', False, ParameterDescriptor(description='apply gains of a design on '
+                                                                               'a model (auto or tune) that '
+                                                                               'meet every constraint'))
         self.declare_parameter('ms_max', 1.6, _range(1.0001, 10.0))
         self.declare_parameter('overshoot_max', 20.0, _range(0.0, 1000.0))
         self.declare_parameter('saturation_max', 0.0, _range(0.0, 1e6))
@@ -322,7 +332,23 @@ class TunerNode(Node):
         self._publish_status('idle')
 
     # ------------------------------------------------------------------ inputs
+    def _strangers_on_model(self):
+        """Publishers of ``model`` other than ``model_source`` (full names), as discovery reports them."""
+        source = self._model_source if self._model_source.startswith('/') else \
+            f'{self.get_namespace().rstrip("/")}/{self._model_source}'
+        names = {f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                 for i in self.get_publishers_info_by_topic(self._model_sub.topic_name)}
+        return sorted(names - {source})
+
     def _on_model(self, msg):
+        strangers = self._strangers_on_model()
+        if strangers:
+            # Without DDS security a node name proves little, but a model from a node that is
+            # not the configured identifier is not designed on, nor applied.
+            self.get_logger().warning(
+                f'model dropped: {", ".join(strangers)} publish(es) {self._model_sub.topic_name}; '
+                f'expected only {self._model_source} (model_source)', throttle_duration_sec=5.0)
+            return
         values = {p.name: parameter_value_to_python(p.value) for p in msg.new_parameters}
         try:
             self._models = tuning.models_from_parameters(values)
