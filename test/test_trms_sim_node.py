@@ -190,6 +190,24 @@ def test_realtime_holds_the_last_good_command_between_and_over_bad_ones(
     assert all(np.all(np.isfinite(s[1])) for s in driver.states)
 
 
+def test_realtime_goes_to_the_safe_input_when_the_commands_stop_and_back_when_they_return(
+        ros_context, spin, wait):
+    # A controller that died left the plant at its last command for good, without a word.
+    sim = sim_node(ros_context, plant='g2', sample_time=0.01, command_timeout=0.3,
+                   safe_input=[0.1, -0.1])
+    driver = Driver(ros_context)
+    with spin(ros_context, [sim, driver]):
+        assert wait(lambda: len(driver.states) > 3 and driver.matched(), 5.0)
+        assert sim.command == (0.0, 0.0)          # no timeout before the first command
+        driver.send([0.7, -0.2])
+        assert wait(lambda: sim.command == (0.7, -0.2), 2.0)
+        assert wait(lambda: sim.command == (0.1, -0.1), 3.0), sim.command
+        k = sim.sample_count
+        assert wait(lambda: sim.sample_count > k + 10, 2.0) and not sim.stopped
+        driver.send([0.5, 0.5])
+        assert wait(lambda: sim.command == (0.5, 0.5), 2.0)
+
+
 def test_out_of_range_commands_are_saturated_and_counted(ros_context, spin, wait, tmp_path):
     plant = tmp_path / 'limited.yaml'
     plant.write_text((CONFIG / 'g1_wood_berry.yaml').read_text()
@@ -353,6 +371,8 @@ def test_an_unknown_plant_name_raises_with_the_valid_names(ros_context):
     (dict(initial_state='still'), ValueError, "initial_state must be 'rest'"),
     (dict(noise__std=[0.1], noise__snr_db=20.0), ValueError, 'not both'),
     (dict(noise__std=[0.1, 0.2, 0.3]), ValueError, 'one or two values'),
+    (dict(safe_input=[0.1]), ValueError, 'safe_input must be two finite values'),
+    (dict(command_timeout=-1.0), InvalidParameterValueException, 'command_timeout'),
 ])
 def test_bad_parameters_raise_at_start_up(ros_context, params, error, match):
     with pytest.raises(error, match=match):

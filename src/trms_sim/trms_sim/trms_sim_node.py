@@ -30,7 +30,10 @@ Parameters (read-only after start-up; ranges in the descriptors)
 only); ``lockstep_timeout`` (1.0 s, 0 = never re-publish); ``lockstep_subscribers`` (1, the
 ``state`` subscriptions lockstep waits for); ``noise.std`` ([0.0, 0.0], one or two
 values); ``noise.snr_db`` (inf = off, [-100, inf]); ``noise.calibration_samples`` (100);
-``seed`` (0; -1 = fresh entropy); ``initial_state`` (``'rest'``, or numbers: the TRMS's six
+``seed`` (0; -1 = fresh entropy); ``command_timeout`` (5.0 s, realtime: without a command
+for this long, as when the controller died, the plant gets ``safe_input``, with a warning, until
+commands come again; 0 = hold the last command for ever); ``safe_input`` ([u1, u2], empty = the
+input the plant started with); ``initial_state`` (``'rest'``, or numbers: the TRMS's six
 states, or for a linear plant the input held before t = 0, whose steady state it starts in).
 Write floats as floats in parameter files (``0.0``, not ``0``): the types are strict.
 
@@ -103,6 +106,7 @@ from rclpy.clock import ClockType
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -192,6 +196,12 @@ class TrmsSimNode(Node):
             2, 10_000_000, 'SNR calibration window length in samples')).value
         seed = declare('seed', 0, _int_range(
             -1, 2**31 - 1, 'noise seed; -1 = fresh entropy (not reproducible)')).value
+        command_timeout = declare('command_timeout', 5.0, _float_range(
+            0.0, 3600.0, 'realtime mode: wall seconds without a command after which the plant '
+            'gets safe_input (a controller that died); 0 = hold the last command for ever')).value
+        safe_input = declare('safe_input', Parameter.Type.DOUBLE_ARRAY, ParameterDescriptor(
+            description='realtime mode: [u1, u2] held after command_timeout; empty = the input '
+            'the plant started with', read_only=True)).value
         initial_state = declare('initial_state', 'rest', _text(
             "'rest', or numbers: the TRMS state vector, or for a linear plant the input held "
             'before t = 0 (it starts at that steady state)', "'rest' or a list of numbers",
@@ -215,6 +225,10 @@ class TrmsSimNode(Node):
         self._max_abs_input = float(getattr(self._plant, 'max_abs_input', math.inf))
         held = getattr(self._plant, 'last_input', None)
         self._command = (0.0, 0.0) if held is None else (float(held[0]), float(held[1]))
+        self._safe_input = self._safe(safe_input, self._command)
+        self._command_timeout = float(command_timeout)
+        self._command_at = None       # wall (monotonic) time of the last command; None before one
+        self._timed_out = False
 
         self._noise, self._calibrate = self._make_noise(noise_std, snr_db, seed)
         self._window_size = int(window)
@@ -287,6 +301,17 @@ class TrmsSimNode(Node):
             f'plant {plant_name!r} (outputs {list(self._plant.output_names)}, inputs limited '
             f'to {self._limits}), sample time {self._h:g} s, mode {mode}'
             + ('' if self._lockstep else f' x{factor:g}') + f', noise {noise_text}')
+
+    def _safe(self, value, default):
+        """The safe input: two finite values inside the input limits (default: ``default``)."""
+        if value is None or len(value) == 0:
+            return default
+        if len(value) != 2 or not all(math.isfinite(v) for v in value):
+            raise ValueError(f'safe_input must be two finite values [u1, u2]; got {list(value)}')
+        limits = self._limits
+        if limits is not None and not all(lo <= v <= hi for v, (lo, hi) in zip(value, limits)):
+            raise ValueError(f'safe_input {list(value)} is outside the input limits {limits}')
+        return float(value[0]), float(value[1])
 
     @staticmethod
     def _initial_vector(value):
@@ -391,6 +416,10 @@ class TrmsSimNode(Node):
                     f'simulation stopped ({self._stop_reason}); command ignored')
             return
         if not self._lockstep:
+            self._command_at = time.monotonic()
+            if self._timed_out:
+                self._timed_out = False
+                self.get_logger().info(f'commands again at t = {self.sim_time:g} s')
             self._accept(msg.data)  # the timer applies it from the next sample on
             return
         if not self._awaiting:
@@ -482,6 +511,15 @@ class TrmsSimNode(Node):
             self._anchor_wall = now
             self._publish(self._plant.output())
             return
+        if (self._command_timeout > 0.0 and self._command_at is not None and not self._timed_out
+                and now - self._command_at > self._command_timeout):
+            # The controller stopped answering (died, or lost): a drive goes to its safe input.
+            self._timed_out = True
+            self._command = self._safe_input
+            self.get_logger().warning(
+                f'no command for {now - self._command_at:.3g} s (command_timeout '
+                f'{self._command_timeout:g} s) at t = {self.sim_time:g} s: holding the safe input '
+                f'{list(self._safe_input)} until commands come again')
         due = self._anchor_k + int((now - self._anchor_wall) * self._rate)
         behind = due - self._k
         if behind > self._max_burst:
