@@ -36,6 +36,7 @@ from relay_pid.presets import PRESETS
 from relay_pid.relay_pid_node import controller_from_parameters
 from relay_pid.relay_pid_node import PARAMETERS
 from relay_pid.relay_pid_node import RelayPidNode
+from relay_pid.relay_pid_node import SERVICE_QOS
 from relay_pid.tuning import oscillation_metrics
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -335,6 +336,20 @@ def test_start_is_refused_before_a_state_and_until_the_loops_settle(ros_context,
     assert late.success, late.message
     assert stop.success and 'cancelled' in stop.message   # stopped before the next sample came
     assert plant.status('running') is None and plant.status()[0] == 'idle'
+
+
+def test_fifty_simultaneous_start_calls_all_get_an_answer(ros_context, namespace, spin, wait):
+    # The services' default queue of 10 requests dropped 39 of 50, whose callers waited for ever.
+    node, plant = make_graph(ros_context, namespace)
+    with spin(ros_context, [node, plant]):
+        # a client whose response queue holds them all (the default keeps 10)
+        client = plant.create_client(Trigger, 'start_experiment', qos_profile=SERVICE_QOS)
+        assert wait(plant.connected) and client.wait_for_service(timeout_sec=5.0)
+        futures = [client.call_async(Trigger.Request()) for _ in range(50)]
+        assert wait(lambda: all(f.done() for f in futures), 20.0), \
+            sum(f.done() for f in futures)
+    answers = [f.result() for f in futures]
+    assert all(not a.success and 'no state' in a.message for a in answers), answers[:3]
 
 
 def test_t0_is_the_stamp_of_the_first_command_with_the_relay(

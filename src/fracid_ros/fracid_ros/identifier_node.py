@@ -85,6 +85,11 @@ from std_msgs.msg import Header
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+#: Requests queued per service: the default 10 dropped 39 of 50 simultaneous calls, whose
+#: callers then waited for ever.
+SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+
 __all__ = ['IdentifierNode', 'SETTINGS', 'STATUS_NAME', 'dataset_array', 'main',
            'model_parameters', 'options_from_parameters']
 
@@ -333,7 +338,8 @@ class IdentifierNode(Node):
         self._status_pub = self.create_publisher(DiagnosticArray, 'identification_status', latched)
         self._dataset_sub = self.create_subscription(
             Float64MultiArray, 'dataset', self._on_dataset, latched)
-        self._identify_srv = self.create_service(Trigger, 'identify', self._on_identify)
+        self._identify_srv = self.create_service(Trigger, 'identify', self._on_identify,
+                                                 qos_profile=SERVICE_QOS)
         # The worker hands its result to the executor through this guard condition, so that
         # publishing and parameter updates happen in the executor's thread only.
         self._done_guard = self.create_guard_condition(self._on_fit_done)

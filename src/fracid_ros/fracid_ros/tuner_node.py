@@ -101,6 +101,7 @@ from rclpy.parameter import Parameter
 from rclpy.parameter import parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy
+from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -108,6 +109,11 @@ from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import Header
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+
+#: Requests queued per service: the default 10 dropped 39 of 50 simultaneous calls, whose
+#: callers then waited for ever.
+SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 
 __all__ = ['TunerNode', 'STATUS_NAME', 'current_setpoints', 'loops_from_parameters', 'main',
            'verification_parameters']
@@ -322,8 +328,9 @@ class TunerNode(Node):
                                                         self._on_experiment, latched)
         self._identification_sub = self.create_subscription(DiagnosticArray, 'identification_status',
                                                             self._on_identification, latched)
-        self._tune_srv = self.create_service(Trigger, 'tune', self._on_tune)
-        self._autotune_srv = self.create_service(Trigger, 'autotune', self._on_autotune)
+        self._tune_srv = self.create_service(Trigger, 'tune', self._on_tune, qos_profile=SERVICE_QOS)
+        self._autotune_srv = self.create_service(Trigger, 'autotune', self._on_autotune,
+                                                 qos_profile=SERVICE_QOS)
         self._start_client = self.create_client(Trigger, 'start_experiment')
         self._stop_client = self.create_client(Trigger, 'stop_experiment')
         self._done_guard = self.create_guard_condition(self._on_design_done)

@@ -64,6 +64,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+#: Requests queued per service: the default 10 dropped 39 of 50 simultaneous calls, whose
+#: callers then waited for ever.
+SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+
 __all__ = ['PARAMETERS', 'RelayPidNode', 'controller_from_parameters', 'default_parameters',
            'main', 'max_abs_outputs']
 
@@ -399,8 +404,10 @@ class RelayPidNode(Node):
         self._command_pub = self.create_publisher(Float64MultiArray, 'command', reliable)
         self._status_pub = self.create_publisher(DiagnosticArray, 'experiment_status', latched)
         self._state_sub = self.create_subscription(JointState, 'state', self._on_state, reliable)
-        self._start_srv = self.create_service(Trigger, 'start_experiment', self._on_start)
-        self._stop_srv = self.create_service(Trigger, 'stop_experiment', self._on_stop)
+        self._start_srv = self.create_service(Trigger, 'start_experiment', self._on_start,
+                                              qos_profile=SERVICE_QOS)
+        self._stop_srv = self.create_service(Trigger, 'stop_experiment', self._on_stop,
+                                             qos_profile=SERVICE_QOS)
         timeout = self._values['safety.watchdog_timeout']
         self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = None
