@@ -317,6 +317,40 @@ def test_lockstep_publishes_clock_and_a_sim_time_node_follows_it(ros_context, sp
     assert 1 <= len(ticks) <= 13 and all(t % 250_000_000 == 0 for t in ticks)
 
 
+def test_two_lockstep_rigs_in_one_domain_each_keep_their_own_clock(ros_context, spin, wait):
+    # /clock is one topic per domain: two lockstep rigs would both drive it.  Remapped per rig
+    # (-r /clock:=/<rig>/clock on each of the rig's nodes), each rig's sim-time nodes follow
+    # their own simulator, here two that run 40 and 80 samples.
+    rigs = {}
+    for rig, n in (('rig_a', 40), ('rig_b', 80)):
+        remap = ['--ros-args', '-r', f'/clock:=/{rig}/clock']
+        sim = TrmsSimNode(context=ros_context, namespace=f'/{rig}', cli_args=remap,
+                          parameter_overrides=[Parameter('plant', value='g1'),
+                                               Parameter('mode', value='lockstep'),
+                                               Parameter('lockstep_timeout', value=0.0)])
+        driver = Node('driver', context=ros_context, namespace=f'/{rig}')
+        pub = driver.create_publisher(Float64MultiArray, 'command', RELIABLE)
+        count = []
+        driver.create_subscription(
+            JointState, 'state',
+            lambda msg, pub=pub, count=count, n=n: (count.append(1), len(count) < n
+                                                    and pub.publish(Float64MultiArray(data=[1.0, 0.0]))),
+            RELIABLE)
+        follower = Node('follower', context=ros_context, namespace=f'/{rig}', cli_args=remap,
+                        parameter_overrides=[Parameter('use_sim_time', value=True)])
+        rigs[rig] = (sim, driver, follower, count, n)
+    nodes = [node for sim, driver, follower, _, _ in rigs.values() for node in (sim, driver, follower)]
+    with spin(ros_context, nodes):
+        for rig, (sim, driver, follower, count, n) in rigs.items():
+            t_last = (n - 1) * 250_000_000
+            assert wait(lambda: follower.get_clock().now().nanoseconds == t_last, 10.0), (
+                rig, follower.get_clock().now().nanoseconds, t_last, len(count))
+        time.sleep(0.2)
+        # and they stay apart: each follower holds its own simulator's last sample
+        assert [r[2].get_clock().now().nanoseconds for r in rigs.values()] == \
+            [39 * 250_000_000, 79 * 250_000_000]
+
+
 def test_lockstep_publishes_the_state_again_when_no_command_comes(ros_context, spin, wait):
     # The driver "loses" the first state (no answer): after lockstep_timeout the sim publishes
     # sample 0 again, and the loop goes on from there.
