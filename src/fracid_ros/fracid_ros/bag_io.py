@@ -45,10 +45,12 @@ import functools
 from io import BytesIO
 import math
 from pathlib import Path
+import stat
 import struct
 import warnings
 
 from fracid_ros.core.errors import InvalidRecordError
+from fracid_ros.core.record import file_kind
 from fracid_ros.core.record import MIN_SAMPLES
 from fracid_ros.core.record import Record
 from fracid_ros.core.record import relay_pairing_shift
@@ -68,6 +70,7 @@ from rosbags.rosbag2 import ReaderError
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer
 from rosbags.rosbag2 import WriterError
+from rosbags.rosbag2.reader import zstd as _rosbags_zstd      # the zstd module rosbags decompresses with
 from rosbags.rosbag2.storage_mcap import McapReader as _RosbagsMcapReader
 from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.rosbag2.storage_mcap import write_record
@@ -490,15 +493,40 @@ def create_bag(directory: str | Path, topics: Mapping[str, str], *, prefix: str 
 
 # ------------------------------------------------------------------------------ reading
 # What rosbags raises on damaged files besides ReaderError: its MCAP reader parses records with
-# struct and ord() (an MCAP cut right after its magic raises TypeError from ord(b'')).
+# struct and ord() (an MCAP cut right after its magic raises TypeError from ord(b'')); a length
+# read off a damaged file reaches an allocation (MemoryError, or OverflowError beyond 2**63) in
+# rosbags and in the mcap reader; a metadata.yaml that claims compression over a plain file
+# fails in zstd; lz4 raises RuntimeError on a damaged chunk.
 _BAG_ERRORS = (ReaderError, OSError, ValueError, KeyError, IndexError, EOFError, struct.error,
-               AssertionError, UnicodeDecodeError, TypeError)
+               AssertionError, UnicodeDecodeError, TypeError, OverflowError, MemoryError, RuntimeError,
+               _rosbags_zstd.ZstdError)
+
+
+def _reason(exc: BaseException) -> str:
+    return f'{type(exc).__name__}: {exc}' if str(exc) else type(exc).__name__
+
+
+def _special_file(path: Path) -> str | None:
+    """The first file of a bag that is no regular file (a FIFO, a device), as 'PATH is a KIND'."""
+    for file in ([path] if not path.is_dir() else sorted(path.iterdir())):
+        try:
+            mode = file.stat().st_mode
+        except OSError:
+            continue            # a dangling link: the reader says it is missing
+        if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+            return f'{file} is {file_kind(mode)}'
+    return None
 
 
 def _open_reader(path: Path) -> Reader:
     if not path.exists():
         raise InvalidRecordError(f'{path}: no such bag (expected a rosbag2 directory with '
                                  'metadata.yaml, or an .mcap file)')
+    # Opening a FIFO blocks until a writer comes and a device never ends: refused unread.
+    special = _special_file(path)
+    if special is not None:
+        raise InvalidRecordError(f'{special}, not a regular file; expected a rosbag2 directory with '
+                                 'metadata.yaml, or an .mcap file')
     if path.is_dir() and not (path / 'metadata.yaml').is_file():
         mcaps = sorted(p.name for p in path.glob('*.mcap'))
         hint = (f'; it holds {", ".join(mcaps)}: a recorder that did not close the bag leaves no '
@@ -508,10 +536,12 @@ def _open_reader(path: Path) -> Reader:
     try:
         reader = Reader(path)
         reader.open()
+    except PermissionError as exc:
+        raise InvalidRecordError(f'cannot read {exc.filename or path}: permission denied') from exc
     except _BAG_ERRORS as exc:
         raise InvalidRecordError(
             f'{path}: the bag is truncated or corrupt, rosbags cannot read it '
-            f'({type(exc).__name__}: {exc})') from exc
+            f'({_reason(exc)})') from exc
     return reader
 
 
@@ -772,7 +802,7 @@ def read_record(path: str | Path, namespace: str | None = None, *,
         except _BAG_ERRORS as exc:
             raise InvalidRecordError(
                 f'{path}: the bag is truncated or corrupt, rosbags cannot read its messages '
-                f'({type(exc).__name__}: {exc})') from exc
+                f'({_reason(exc)})') from exc
     finally:
         reader.close()
 
@@ -922,7 +952,7 @@ def read_messages(path: str | Path, *, pairing_clock: str | None = None
         except _BAG_ERRORS as exc:
             raise InvalidRecordError(
                 f'{path}: the bag is truncated or corrupt, rosbags cannot read its messages '
-                f'({type(exc).__name__}: {exc})') from exc
+                f'({_reason(exc)})') from exc
     finally:
         reader.close()
     keyed.sort(key=lambda k: k[:2])

@@ -37,10 +37,16 @@ from fracid_ros.core.identification import identify
 from fracid_ros.core.identification import IdentificationOptions
 from fracid_ros.core.identification import STRUCTURES
 from fracid_ros.core.identification import TRANSIENTS
+from fracid_ros.core.record import MAX_FILE_BYTES
+from fracid_ros.core.record import MAX_SAMPLES
+from fracid_ros.core.record import MIN_SAMPLES
 
 #: Method names of ``fracid compare``, in table order; the paper's rows follow.
 OURS = 'fracid'
 BASELINE = 'foptd'
+#: The most global-search candidates per path: every pair of them is scored, so the search's
+#: memory grows with their square (measured on G1: 512 0.14 GB, 4096 1.0 GB, 8192 3.5 GB).
+MAX_CANDIDATES = 4096
 
 
 class UsageError(FracidError, ValueError):
@@ -95,6 +101,13 @@ def _data_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument('--status-topic', metavar='NAME',
                    help='name of the status topic (diagnostic_msgs/msg/DiagnosticArray) (default: '
                         'experiment_status)')
+    g.add_argument('--max-samples', type=_int_at_least(MIN_SAMPLES), default=MAX_SAMPLES, metavar='N',
+                   help=f'the most samples a record may hold and the most blocks --samples may ask for: the '
+                        f'fit\'s time and memory grow with them (about 150 s and 0.6 GB at the default) '
+                        f'(default: {MAX_SAMPLES})')
+    g.add_argument('--max-file-size', type=_mebibytes, default=MAX_FILE_BYTES, metavar='MIB',
+                   help=f'the largest data file read, MiB: a CSV, an .mcap, the files of a bag directory '
+                        f'together (default: {MAX_FILE_BYTES // 2**20})')
 
 
 def _identification_arguments(p: argparse.ArgumentParser) -> None:
@@ -102,9 +115,9 @@ def _identification_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument('--structure', choices=STRUCTURES,
                    help='fo1: single fractional pole (eq. 25); fo2: double (eq. 27); auto: the better '
                         'by BIC; foptd: integer first order plus delay (default: auto)')
-    g.add_argument('--samples', '-M', type=int, metavar='M',
-                   help='blocks M of the operational matrices over the window, any integer >= 16 '
-                        '(default: one block per sample)')
+    g.add_argument('--samples', '-M', type=_int_at_least(16), metavar='M',
+                   help='blocks M of the operational matrices over the window, any integer from 16 to '
+                        '--max-samples (default: one block per sample)')
     g.add_argument('--window', type=float, metavar='S', help='length of the fitted span in s (default: to the end)')
     g.add_argument('--start', type=float, metavar='S',
                    help='start of the relay window in s relative to t0 (default: 0)')
@@ -126,8 +139,10 @@ def _identification_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument('--order-bounds', type=_pair, metavar='LO,HI', help='fractional order bounds (default 0.3,1.6)')
     g.add_argument('--delay-bounds', type=_pair, metavar='LO,HI', help='delay bounds in s (default 0,window/4)')
     g.add_argument('--tau-bounds', type=_pair, metavar='LO,HI', help='time-constant bounds in s')
-    g.add_argument('--candidates', type=int, help='global-search candidates per path (a power of two)')
-    g.add_argument('--local-starts', type=int, metavar='N',
+    g.add_argument('--candidates', type=_candidates,
+                   help=f'global-search candidates per path, a power of two from 2 to {MAX_CANDIDATES} '
+                        '(default 512)')
+    g.add_argument('--local-starts', type=_int_at_least(1), metavar='N',
                    help='best distinct candidate pairs refined by local least squares (default 8)')
     g.add_argument('--seed', type=int, help='seed of the global search (default 0)')
     g.add_argument('--progress', action=argparse.BooleanOptionalAction, default=None,
@@ -226,6 +241,39 @@ def _rest(text: str) -> tuple:
     return values
 
 
+def _int_at_least(low: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'expected an integer >= {low}; got {text!r}') from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f'expected an integer >= {low}; got {text!r}')
+        return value
+    return parse
+
+
+def _candidates(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not (2 <= value <= MAX_CANDIDATES and value & (value - 1) == 0):
+        raise argparse.ArgumentTypeError(f'expected a power of two from 2 to {MAX_CANDIDATES} (the search scores '
+                                         f'every pair of candidates); got {text!r}')
+    return value
+
+
+def _mebibytes(text: str) -> int:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f'expected a positive size in MiB; got {text!r}')
+    return max(1, round(value * 2**20))
+
+
 def _positive(text: str) -> float:
     try:
         value = float(text)
@@ -260,7 +308,7 @@ def _topics(args: argparse.Namespace) -> dict:
 def _load(args: argparse.Namespace, need_relay: bool = True):
     from fracid_ros.offline import load_data
     return load_data(args.data, namespace=args.namespace, topics=_topics(args), t0=args.t0,
-                     need_relay=need_relay)
+                     need_relay=need_relay, max_samples=args.max_samples, max_bytes=args.max_file_size)
 
 
 def _progress(args: argparse.Namespace):
@@ -317,6 +365,18 @@ def _check_outputs(args: argparse.Namespace) -> None:
     report = getattr(args, 'report', None)
     if report is not None and report.exists() and not report.is_dir():
         raise UsageError(f'--report {report} is a file; expected a directory (created if needed)')
+    samples = getattr(args, 'samples', None)
+    if samples is not None and samples > args.max_samples:
+        raise UsageError(f'--samples {samples} is more than --max-samples {args.max_samples}: the fit\'s time and '
+                         'memory grow with the blocks M (raise --max-samples to allow more)')
+
+
+def _write_json(path: Path, data) -> None:
+    # A write error (a full disk) carries no file name: name it.
+    try:
+        path.write_text(json.dumps(data, indent=2) + '\n')
+    except OSError as exc:
+        raise UsageError(f'cannot write --json {path}: {(exc.strerror or str(exc)).lower()}') from None
 
 
 def _command_line(argv) -> str:
@@ -349,13 +409,13 @@ def _identify(args: argparse.Namespace, argv) -> int:
     if not result.ok:
         written = args.json is not None and args.force
         if written:
-            args.json.write_text(json.dumps(result.to_json(), indent=2) + '\n')
+            _write_json(args.json, result.to_json())
         print('fracid: not ok, the model must not be used: ' + '; '.join(result.reasons)
               + ('; written anyway (--force), diagnostics.ok is false' if written else '; no model written'),
               file=sys.stderr)
         return 1
     if args.json:
-        args.json.write_text(json.dumps(result.to_json(), indent=2) + '\n')
+        _write_json(args.json, result.to_json())
     return 0
 
 
@@ -380,7 +440,7 @@ def _validate(args: argparse.Namespace, argv) -> int:
         print(f'y{i + 1}      {v.e_t[i]:<12.4g}  {percent(v.relative_error[i])}')
     if args.json:
         out = {'model': str(args.model), 'data': str(args.data), **v.to_json()}
-        args.json.write_text(json.dumps(out, indent=2) + '\n')
+        _write_json(args.json, out)
     if args.figure:
         from fracid_ros.report import plot_validation
         plot_validation(v, args.figure, title=f'Verification of {args.model.name} on {data.path.name}',
@@ -446,7 +506,7 @@ def _compare(args: argparse.Namespace, argv) -> int:
             if name in printed:
                 entry['printed_e_f'] = printed[name]
             out['methods'][name] = entry
-        args.json.write_text(json.dumps(_finite_json(out), indent=2) + '\n')
+        _write_json(args.json, _finite_json(out))
     if args.report:
         from fracid_ros.report import write_compare_report
         path = write_compare_report(args.report, data, table, candidates, labels, truth, ours=OURS, result=result,
@@ -490,6 +550,10 @@ def main(argv: list[str] | None = None) -> int:
     with warnings.catch_warnings():
         if not args.debug:
             warnings.showwarning = _one_line_warning
+            # numpy's overflow and invalid-value warnings come from intermediate steps whose
+            # non-finite results the code checks; to a user they are noise before the result
+            # or the error (--debug shows them).
+            warnings.simplefilter('ignore', RuntimeWarning)
         try:
             _check_outputs(args)
             return handler(args, argv)
@@ -497,6 +561,12 @@ def main(argv: list[str] | None = None) -> int:
             if args.debug:
                 raise
             print(f'fracid: error: {_one_line(exc)}', file=sys.stderr)
+            return 2
+        except MemoryError as exc:
+            if args.debug:
+                raise
+            print(f'fracid: error: out of memory{": " + _one_line(exc) if str(exc) else ""}; lower --samples, '
+                  '--candidates or --max-samples', file=sys.stderr)
             return 2
         except KeyboardInterrupt:
             print('fracid: interrupted', file=sys.stderr)

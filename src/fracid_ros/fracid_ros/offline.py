@@ -24,29 +24,41 @@ from dataclasses import field
 import json
 import math
 from pathlib import Path
+import stat
 import time
 from typing import TextIO
 
 from fracid_ros import bag_io
 from fracid_ros.core.errors import FracidError
+from fracid_ros.core.errors import InputTooLargeError
 from fracid_ros.core.errors import InvalidModelError
 from fracid_ros.core.errors import InvalidRecordError
 from fracid_ros.core.metrics import frequency_error
 from fracid_ros.core.metrics import phase_crossover
 from fracid_ros.core.metrics import static_gain_error
 from fracid_ros.core.models import FractionalModel
+from fracid_ros.core.record import MAX_FILE_BYTES
+from fracid_ros.core.record import MAX_SAMPLES
 from fracid_ros.core.record import Record
 from fracid_ros.core.record import read_csv
+from fracid_ros.core.record import read_regular_file
 import numpy as np
 
-__all__ = ['BAG_SUFFIXES', 'Data', 'ELEMENTS', 'ProgressLine', 'PLANTS', 'compare', 'load_data',
-           'model_json_problems', 'read_model_json', 'truth_models']
+__all__ = ['BAG_SUFFIXES', 'Data', 'ELEMENTS', 'MAX_FILE_BYTES', 'MAX_SAMPLES', 'MAX_TERMS', 'MODEL_MAX_BYTES',
+           'ProgressLine', 'PLANTS', 'compare', 'load_data', 'model_json_problems', 'read_model_json',
+           'truth_models']
 
 ELEMENTS = ('g11', 'g12', 'g21', 'g22')
 #: Files read as bags (anything else that is not a directory is read as CSV).
 BAG_SUFFIXES = ('.mcap', '.db3')
 #: Built-in plants with a known truth (``trms_sim.linear``).
 PLANTS = ('G1', 'G2', 'F1')
+#: The largest model JSON read (``fracid identify --json`` writes a few kB).
+MODEL_MAX_BYTES = 2**20
+#: The most terms a numerator or a denominator of a model file may have (fo2 has three).
+MAX_TERMS = 16
+#: How a caller raises each limit of :class:`InputTooLargeError` (the ``fracid`` options).
+LIMIT_OPTIONS = {'bytes': '--max-file-size', 'samples': '--max-samples'}
 
 
 class ModelFileError(FracidError, ValueError):
@@ -93,7 +105,8 @@ def is_bag(path: Path) -> bool:
 
 
 def load_data(path: str | Path, *, namespace: str | None = None, topics: dict | None = None,
-              t0: float | None = None, need_relay: bool = True) -> Data:
+              t0: float | None = None, need_relay: bool = True, max_samples: int = MAX_SAMPLES,
+              max_bytes: int = MAX_FILE_BYTES) -> Data:
     """
     Read a record from a bag (directory or bare ``.mcap``) or a CSV.
 
@@ -107,25 +120,46 @@ def load_data(path: str | Path, *, namespace: str | None = None, topics: dict | 
         without ``experiment_status``; it overrides the bag's statuses.
     need_relay : bool
         False accepts a run without a relay switch (a verification run).
+    max_samples : int
+        The most samples the record may hold (a CSV's lines, a bag's states), checked before
+        they are read where the file tells (:data:`fracid_ros.core.record.MAX_SAMPLES`).
+    max_bytes : int
+        The largest file read: a CSV, a bare ``.mcap``, the files of a bag directory together
+        (:data:`fracid_ros.core.record.MAX_FILE_BYTES`).
 
     Raises
     ------
     InvalidRecordError
-        The path does not exist, the file is no bag or CSV, the bag lacks topics, holds them
-        twice or with the wrong type, is truncated or corrupt, there is no relay switch (with
-        ``need_relay``), too few samples, or what :meth:`Record.from_arrays` refuses.
+        The path does not exist, the file is no bag or CSV, is a FIFO or a device, the bag lacks
+        topics, holds them twice or with the wrong type, is truncated or corrupt, there is no
+        relay switch (with ``need_relay``), too few samples, or what :meth:`Record.from_arrays`
+        refuses.
+    InputTooLargeError
+        Beyond ``max_bytes`` or ``max_samples`` (an :class:`InvalidRecordError` too).
 
     """
     path = Path(path)
     if not path.exists():
         raise InvalidRecordError(f'{path}: no such file or directory; expected a rosbag2 directory, '
                                  'an .mcap file or a CSV')
-    if is_bag(path):
-        return _load_bag(path, namespace, topics, t0, need_relay)
-    if namespace is not None or topics:
-        raise InvalidRecordError(f'{path} is read as a CSV: the namespace and topic names apply to '
-                                 'bags only (a directory, or a file ending in .mcap)')
-    data, relay = read_csv(path)
+    try:
+        if is_bag(path):
+            data = _load_bag(path, namespace, topics, t0, need_relay, max_samples, max_bytes)
+        elif namespace is not None or topics:
+            raise InvalidRecordError(f'{path} is read as a CSV: the namespace and topic names apply to '
+                                     'bags only (a directory, or a file ending in .mcap)')
+        else:
+            data = _load_csv(path, t0, need_relay, max_samples, max_bytes)
+        if len(data.t) > max_samples:
+            raise InputTooLargeError(f'{path}: the record holds {len(data.t)} samples; at most {max_samples} '
+                                     'are identified', 'samples')
+    except InputTooLargeError as exc:
+        raise InputTooLargeError(f'{exc} ({LIMIT_OPTIONS[exc.limit]} raises the limit)', exc.limit) from None
+    return data
+
+
+def _load_csv(path: Path, t0, need_relay, max_samples, max_bytes) -> Data:
+    data, relay = read_csv(path, max_bytes=max_bytes, max_rows=max_samples)
     if not need_relay and t0 is None and (relay is None or not np.any(relay > 0.5)):
         t, u, y = _checked(path, data)
         return Data(path, 'csv', t, u, y, None, None)
@@ -153,8 +187,34 @@ def _checked(path: Path, data: np.ndarray) -> tuple:
     return record.t, record.u, record.y
 
 
-def _load_bag(path: Path, namespace, topics, t0, need_relay) -> Data:
+def _bag_bytes(path: Path) -> int:
+    """The bytes of a bare .mcap, or of the regular files of a bag directory together."""
+    total = 0
+    for file in (path.iterdir() if path.is_dir() else [path]):
+        try:
+            info = file.stat()
+        except OSError:
+            continue            # gone or unreadable: the bag's reader says so
+        if stat.S_ISREG(info.st_mode):
+            total += info.st_size   # a FIFO or a device has no size: the bag's reader refuses it
+    return total
+
+
+def _load_bag(path: Path, namespace, topics, t0, need_relay, max_samples, max_bytes) -> Data:
+    size = _bag_bytes(path)
+    if size > max_bytes:
+        raise InputTooLargeError(f'{path}: the bag is {size / 2**20:.4g} MiB; at most {max_bytes / 2**20:.4g} MiB '
+                                 'is read', 'bytes')
     read = bag_io.bag_topics(path, namespace, topics, need_status=need_relay and t0 is None)
+    # The bag's index tells how many states it holds: a longer record is refused before its
+    # messages are read (a damaged index that tells less is caught once they are).
+    try:
+        states = int(bag_io.bag_summary(path).get(read[bag_io.STATE], ('', 0))[1])
+    except (TypeError, ValueError):
+        states = 0              # a damaged count: the messages tell
+    if states > max_samples:
+        raise InputTooLargeError(f'{path}: {read[bag_io.STATE]} holds {states} states; a record of at most '
+                                 f'{max_samples} samples is read', 'samples')
     if need_relay or t0 is not None:
         record = bag_io.read_record(path, namespace, topics=topics, t0=t0)
         return Data(path, 'bag', record.t, record.u, record.y, record.t0, record, read)
@@ -170,15 +230,41 @@ def _load_bag(path: Path, namespace, topics, t0, need_relay) -> Data:
 
 
 # ------------------------------------------------------------------------------ model files
-def _numbers(value) -> bool:
-    return isinstance(value, list) and len(value) > 0 and all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+def _finite(value) -> bool:
+    # A JSON integer can be any size (10**400 is no float); NaN and Infinity parse as floats.
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:
+        return False
 
 
-def _number(value, allow_null: bool = False) -> bool:
-    if value is None:
-        return allow_null
+def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _list_problem(value) -> str | None:
+    """What is wrong with a list of coefficients or orders (None: nothing)."""
+    if not (isinstance(value, list) and value and all(_is_number(v) for v in value)):
+        return f'is {_short(value)}; expected a list of numbers'
+    if len(value) > MAX_TERMS:
+        return f'holds {len(value)} terms; expected at most {MAX_TERMS}'
+    bad = next((v for v in value if not _finite(v)), None)
+    if bad is not None:
+        return f'holds {_short(bad)}; expected finite numbers'
+    return None
+
+
+def _number_problem(value, allow_null: bool = False) -> str | None:
+    """What is wrong with a number of the model JSON (None: nothing)."""
+    if value is None and allow_null:
+        return None
+    if not _is_number(value):
+        return f'is {_short(value)}; expected a number'
+    if not _finite(value):
+        return f'is {_short(value)}; expected a finite number'
+    return None
 
 
 def model_json_problems(data) -> list:
@@ -186,10 +272,11 @@ def model_json_problems(data) -> list:
     Return what in ``data`` does not follow the model JSON of ``docs/interfaces.md`` (empty: valid).
 
     Required: ``g11``, ``g12``, ``g21``, ``g22``, each with ``num_coefficients``,
-    ``num_orders``, ``den_coefficients``, ``den_orders`` (non-empty lists of numbers) and
-    ``delay`` (a number).  When present, ``fit`` maps ``y1``/``y2`` to ``cost`` and ``e_t``
-    (numbers or null), ``samples`` is an integer, ``sample_time`` a number, ``structure`` a
-    string and ``warnings`` a list of strings.
+    ``num_orders``, ``den_coefficients``, ``den_orders`` (lists of 1 to :data:`MAX_TERMS`
+    numbers) and ``delay`` (a number).  When present, ``fit`` maps ``y1``/``y2`` to ``cost``
+    and ``e_t`` (numbers or null), ``samples`` is an integer, ``sample_time`` a number,
+    ``structure`` a string and ``warnings`` a list of strings.  Every number is finite as a
+    float (NaN, Infinity and integers like 10**400 are refused).
     """
     if not isinstance(data, dict):
         return [f'the file holds a JSON {type(data).__name__}; expected an object with g11, g12, g21, g22']
@@ -202,25 +289,25 @@ def model_json_problems(data) -> list:
         for key in ('num_coefficients', 'num_orders', 'den_coefficients', 'den_orders'):
             if key not in element:
                 problems.append(f'{g}.{key} is missing')
-            elif not _numbers(element[key]):
-                problems.append(f'{g}.{key} is {element[key]!r:.40}; expected a list of numbers')
+            elif (problem := _list_problem(element[key])) is not None:
+                problems.append(f'{g}.{key} {problem}')
         if 'delay' not in element:
             problems.append(f'{g}.delay is missing')
-        elif not _number(element['delay']):
-            problems.append(f'{g}.delay is {element["delay"]!r:.40}; expected a number')
+        elif (problem := _number_problem(element['delay'])) is not None:
+            problems.append(f'{g}.delay {problem}')
     fit = data.get('fit')
     if fit is not None:
         if not isinstance(fit, dict):
             problems.append('fit is not an object')
         else:
             for out, values in fit.items():
-                if not isinstance(values, dict) or not all(
-                        _number(values.get(k), allow_null=True) for k in ('cost', 'e_t')):
+                if not isinstance(values, dict) or any(
+                        _number_problem(values.get(k), allow_null=True) for k in ('cost', 'e_t')):
                     problems.append(f'fit.{out} must hold the numbers cost and e_t')
     if 'samples' in data and (not isinstance(data['samples'], int) or isinstance(data['samples'], bool)):
-        problems.append(f'samples is {data["samples"]!r:.40}; expected an integer')
-    if 'sample_time' in data and not _number(data['sample_time']):
-        problems.append(f'sample_time is {data["sample_time"]!r:.40}; expected a number')
+        problems.append(f'samples is {_short(data["samples"])}; expected an integer')
+    if 'sample_time' in data and (problem := _number_problem(data['sample_time'])) is not None:
+        problems.append(f'sample_time {problem}')
     if 'structure' in data and not isinstance(data['structure'], str):
         problems.append(f'structure is {data["structure"]!r:.40}; expected a string')
     if 'warnings' in data and not (isinstance(data['warnings'], list)
@@ -229,26 +316,43 @@ def model_json_problems(data) -> list:
     return problems
 
 
+def _short(value) -> str:
+    # repr() of a 5000-digit integer raises ValueError (Python's limit on int-to-str digits).
+    try:
+        text = repr(value)
+    except ValueError:
+        return 'an integer of more than 4300 digits'
+    return text if len(text) <= 40 else text[:37] + '...'
+
+
 def read_model_json(path: str | Path) -> dict:
     """
     Read the four models of a model JSON (``fracid identify --json``, ``docs/interfaces.md``).
 
-    :raises ModelFileError: the file is missing, is not JSON, does not follow the schema
-        (:func:`model_json_problems`, the first problems named), or holds an invalid model.
+    :raises ModelFileError: the file is missing, is not a regular file, is larger than
+        :data:`MODEL_MAX_BYTES`, is not JSON (or nested too deeply to parse), does not follow the
+        schema (:func:`model_json_problems`, the first problems named), or holds an invalid model.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
+    if not path.exists():
         raise ModelFileError(f'{path}: no such model file; expected the JSON that fracid identify '
-                             '--json writes') from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ModelFileError(f'cannot read the model file {path}: {exc}') from None
+                             '--json writes')
+    try:
+        raw = read_regular_file(path, MODEL_MAX_BYTES, 'a model JSON')
+        text = raw.decode('utf-8')
+    except InvalidRecordError as exc:
+        raise ModelFileError(str(exc)) from None
+    except UnicodeDecodeError as exc:
+        raise ModelFileError(f'cannot read the model file {path}: it is not UTF-8 text ({exc})') from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ModelFileError(f'{path} is not JSON ({exc.msg} at line {exc.lineno}, column '
                              f'{exc.colno}); expected a model JSON') from None
+    except RecursionError:
+        raise ModelFileError(f'{path}: its JSON is nested too deeply to read; expected a model JSON') from None
+    except ValueError:              # Python reads integers of at most 4300 digits
+        raise ModelFileError(f'{path} is not a model JSON: it holds an integer of more than 4300 digits') from None
     problems = model_json_problems(data)
     if problems:
         more = f' (and {len(problems) - 3} more)' if len(problems) > 3 else ''

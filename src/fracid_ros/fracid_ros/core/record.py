@@ -17,16 +17,29 @@ from __future__ import annotations
 
 import csv
 from dataclasses import dataclass
+import io
 import math
+import os
 from pathlib import Path
+import stat
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from fracid_ros.core.errors import InputTooLargeError
 from fracid_ros.core.errors import InvalidRecordError
 
 CSV_COLUMNS = ('t', 'u1', 'u2', 'y1', 'y2')
 MIN_SAMPLES = 16
+#: The most samples the offline command identifies unless told otherwise: the fit's time and
+#: memory grow with them (measured with the defaults on G2 records: 16 384 samples 50 s and
+#: 240 MB, 65 536 samples 147 s and 590 MB, 200 000 samples 366 s and 1.5 GB).  2^16 is also
+#: the finest grid the identification refines a segment to.
+MAX_SAMPLES = 1 << 16
+#: The largest data file read unless told otherwise (a CSV, a bag's files together): a record
+#: of MAX_SAMPLES samples is 5.7 MB as :meth:`Record.to_csv` writes it and about 14 MB as a
+#: bag, so this leaves room for other columns and topics.
+MAX_FILE_BYTES = 64 * 2**20
 STAMP_JITTER_LIMIT = 0.75        # largest |step - median step| / median step accepted
 STAMP_JITTER_NOTE = 1e-3         # above this the identification says how much the stamps move
 
@@ -181,46 +194,143 @@ class Record:
         return cls.from_arrays(*a[:5], relay=a[5])
 
 
-def read_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
+def file_kind(mode: int) -> str:
+    """What a file of this ``st_mode`` is, for a message ('a named pipe (FIFO)', ...)."""
+    for test, kind in ((stat.S_ISDIR, 'a directory'), (stat.S_ISFIFO, 'a named pipe (FIFO)'),
+                       (stat.S_ISCHR, 'a character device'), (stat.S_ISBLK, 'a block device'),
+                       (stat.S_ISSOCK, 'a socket')):
+        if test(mode):
+            return kind
+    return 'not a regular file'
+
+
+def read_regular_file(path: str | Path, max_bytes: int, what: str) -> bytes:
+    """
+    Return the bytes of the regular file ``path`` of at most ``max_bytes``.
+
+    The file is opened without blocking and checked before anything is read: a FIFO would block
+    the open until a writer comes, and a device (``/dev/zero``) never ends.
+
+    :param what: what the file should be, for the messages (``'a CSV'``).
+    :raises InvalidRecordError: the file cannot be read (``cannot read PATH:`` the reason: no
+        such file or directory, permission denied, ...), or is a directory, a FIFO, a device or
+        a socket.
+    :raises InputTooLargeError: it holds more than ``max_bytes`` (``limit`` ``'bytes'``).
+    """
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, 'O_CLOEXEC', 0))
+    except OSError as exc:
+        raise InvalidRecordError(f'cannot read {path}: {(exc.strerror or str(exc)).lower()}') from None
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):
+        os.close(fd)
+        raise InvalidRecordError(f'{path} is {file_kind(info.st_mode)}, not a regular file; expected {what}')
+    with os.fdopen(fd, 'rb') as fh:
+        if info.st_size > max_bytes:
+            raise InputTooLargeError(f'{path} is {_mib(info.st_size)}; at most {_mib(max_bytes)} is read as '
+                                     f'{what}', 'bytes')
+        try:
+            return fh.read(info.st_size)      # what it held when it was checked
+        except OSError as exc:
+            raise InvalidRecordError(f'cannot read {path}: {(exc.strerror or str(exc)).lower()}') from None
+
+
+def _mib(size: int) -> str:
+    return f'{size / 2**20:.4g} MiB'
+
+
+def read_csv(path: str | Path, *, max_bytes: int = MAX_FILE_BYTES,
+             max_rows: int | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """
     Read the columns of a record's CSV (``t,u1,u2,y1,y2[,relay]``, any column order).
 
     Returns the ``(n, 5)`` array of t, u1, u2, y1, y2 and the relay column (None without one),
-    unchecked beyond being numbers: :meth:`Record.from_arrays` validates them.
+    unchecked beyond being numbers: :meth:`Record.from_arrays` validates them.  Empty lines are
+    skipped; any other line must hold a cell for every column of the header.
 
-    :raises InvalidRecordError: the file cannot be read, is not text, is empty, lacks a column,
-        or a cell is not a number (naming the line and the column).
+    :param max_bytes: the largest file read (see :func:`read_regular_file`).
+    :param max_rows: the most data lines accepted (None: any), counted before they are parsed.
+    :raises InvalidRecordError: the file cannot be read, is not a regular file, is not text, is
+        empty, lacks a column, or a cell is not a number (naming the line and the column).
+    :raises InputTooLargeError: beyond ``max_bytes`` or ``max_rows`` (its ``limit`` says which).
     """
     path = Path(path)
+    raw = read_regular_file(path, max_bytes, 'a CSV')
+    expected = 'expected a header line t,u1,u2,y1,y2[,relay]'
+    if b'\x00' in raw:
+        raise InvalidRecordError(f'{path} is not a CSV text file (it holds NUL bytes); {expected}')
     try:
-        with path.open(newline='') as fh:
-            rows = list(csv.reader(fh))
-    except OSError as exc:
-        raise InvalidRecordError(f'cannot read {path}: {exc.strerror}') from None
-    except (UnicodeDecodeError, csv.Error) as exc:
-        raise InvalidRecordError(f'{path} is not a CSV text file ({exc}); expected a header line '
-                                 f't,u1,u2,y1,y2[,relay]') from None
-    if not rows:
-        raise InvalidRecordError(f'{path} is empty; expected a header line t,u1,u2,y1,y2[,relay]')
-    header = [h.strip() for h in rows[0]]
-    missing = [c for c in CSV_COLUMNS if c not in header]
-    if missing:
-        raise InvalidRecordError(
-            f'{path}: missing column(s) {", ".join(missing)}; the header is {",".join(header)}, '
-            f'expected t,u1,u2,y1,y2[,relay]')
-    wanted = list(CSV_COLUMNS) + (['relay'] if 'relay' in header else [])
-    idx = [header.index(c) for c in wanted]
-    data = np.empty((len(rows) - 1, len(wanted)))
-    for line, row in enumerate(rows[1:], start=2):
-        if len(row) < len(header):
-            raise InvalidRecordError(f'{path}:{line}: {len(row)} cells; expected {len(header)}')
+        text = raw.decode('utf-8-sig')   # a byte-order mark (spreadsheets write one) is not part of the header
+    except UnicodeDecodeError as exc:
+        raise InvalidRecordError(f'{path} is not a CSV text file ({exc}); {expected}') from None
+    del raw
+    if max_rows is not None:
+        # Counted before anything is parsed (empty lines too: they are few in a real file).
+        rows = max(text.count('\n'), text.count('\r')) - 1 + (not text.endswith(('\n', '\r')))
+        if rows > max_rows:
+            raise InputTooLargeError(f'{path} holds {rows} lines after its header; a record of at most '
+                                     f'{max_rows} samples is read', 'samples')
+    stream = io.StringIO(text, newline='')
+    reader = csv.reader(stream)
+    try:
+        header = next(reader, None)
+        if header is None:
+            raise InvalidRecordError(f'{path} is empty; {expected}')
+        header = [h.strip() for h in header]
+        missing = [c for c in CSV_COLUMNS if c not in header]
+        if missing:
+            raise InvalidRecordError(
+                f'{path}: missing column(s) {", ".join(missing)}; the header is {",".join(header)[:200]}, '
+                f'expected t,u1,u2,y1,y2[,relay]')
+        wanted = list(CSV_COLUMNS) + (['relay'] if 'relay' in header else [])
+        idx = [header.index(c) for c in wanted]
+        first_line = reader.line_num + 1
+        body = stream.read()
+        data = _numbers_fast(body, idx)
+        if data is None:
+            # Something numpy's reader does not take (quotes, a short line, a cell that is not a
+            # number): the csv module's reading, line by line, says where, or reads what
+            # float() takes and numpy's reader does not ('1_000').
+            data = _numbers_by_line(path, io.StringIO(body, newline=''), wanted, idx, first_line)
+    except csv.Error as exc:
+        raise InvalidRecordError(f'{path} is not a CSV text file ({exc}); {expected}') from None
+    return data[:, :5], (data[:, 5] if 'relay' in header else None)
+
+
+def _numbers_fast(body: str, idx: list) -> np.ndarray | None:
+    """The record's columns ``idx`` of ``body`` when their cells are plain numbers; None otherwise."""
+    if not body.strip('\r\n'):
+        return np.empty((0, len(idx)))
+    try:
+        return np.loadtxt(io.StringIO(body, newline=None), delimiter=',', comments=None, quotechar=None,
+                          usecols=idx, ndmin=2, dtype=float)
+    except ValueError:
+        return None
+
+
+def _numbers_by_line(path: Path, stream, wanted: list, idx: list, first_line: int) -> np.ndarray:
+    """The record's columns ``idx``, line by line; the first line that does not hold them raises."""
+    need = max(idx) + 1
+    data = np.empty((1024, len(idx)))
+    reader = csv.reader(stream)
+    n = 0
+    for row in reader:
+        if not row:
+            continue            # an empty line, which numpy's reader skips too
+        line = first_line + reader.line_num - 1
+        if len(row) < need:
+            raise InvalidRecordError(f'{path}:{line}: {len(row)} cells; expected {need}')
+        if n == len(data):
+            data = np.concatenate([data, np.empty_like(data)])
         for j, i in enumerate(idx):
             try:
-                data[line - 2, j] = float(row[i])
+                data[n, j] = float(row[i])
             except ValueError:
                 raise InvalidRecordError(
-                    f'{path}:{line}: column {wanted[j]} holds {row[i]!r}; expected a number') from None
-    return data[:, :5], (data[:, 5] if 'relay' in header else None)
+                    f'{path}:{line}: column {wanted[j]} holds {row[i]!r:.40}; expected a number') from None
+        n += 1
+    return data[:n]
 
 
 def relay_pairing_shift(record: Record, shifts=(-1, 0, 1)) -> dict:
