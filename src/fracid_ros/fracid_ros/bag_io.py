@@ -48,16 +48,20 @@ from pathlib import Path
 import stat
 import struct
 import warnings
+import zlib
 
 from fracid_ros.core.errors import InvalidRecordError
 from fracid_ros.core.record import file_kind
+from fracid_ros.core.record import MAX_FILE_BYTES
 from fracid_ros.core.record import MIN_SAMPLES
 from fracid_ros.core.record import Record
 from fracid_ros.core.record import relay_pairing_shift
 from fracid_ros.core.stamps import bridge_gaps
 from fracid_ros.core.stamps import Bridging
+from mcap.exceptions import EndOfFile
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.stream_reader import CRCValidationError
 import numpy as np
 from rosbags.interfaces import Qos
 from rosbags.interfaces import QosDurability
@@ -82,12 +86,11 @@ from rosbags.typesys import get_typestore
 from rosbags.typesys import Stores
 
 __all__ = ['BadMessageError', 'BagTopic', 'BagWriter', 'COMMAND', 'MSGTYPES',
-           'NoRelaySwitchError', 'PAIRING_CLOCKS', 'PAIRING_CLOCK_KEY', 'STATE', 'STATUS',
-           'STATUS_NAME', 'Samples', 'TOPICS', 'bag_summary', 'bag_topics', 'bridged',
-           'command_sample',
-           'create_bag', 'pair_samples', 'pairing_key', 'pairing_order', 'read_messages',
-           'read_record', 'read_signals', 'record_from_samples', 'relay_status', 'state_sample',
-           'status_time', 'topic_names']
+           'NoRelaySwitchError', 'PAIRING_CLOCKS', 'PAIRING_CLOCK_KEY', 'Recovery', 'STATE',
+           'STATUS', 'STATUS_NAME', 'Samples', 'TOPICS', 'bag_summary', 'bag_topics', 'bridged',
+           'command_sample', 'create_bag', 'pair_samples', 'pairing_key', 'pairing_order',
+           'read_messages', 'read_record', 'read_signals', 'record_from_samples', 'recover_bag',
+           'relay_status', 'state_sample', 'status_time', 'topic_names']
 
 STATE = 'state'
 COMMAND = 'command'
@@ -359,6 +362,18 @@ class _McapStorage(McapWriter):
         if self.chunk.bio.tell() > 2**20:
             self.close_chunk()
 
+    def close_chunk(self) -> None:
+        """rosbags' close_chunk, plus the chunk's CRC (rosbags writes 0, which checks nothing)."""
+        data = self.chunk.bio.getvalue()
+        start = self.bio.tell()
+        super().close_chunk()
+        end = self.bio.tell()
+        # The chunk record: opcode (1 byte), record length (8), message start and end times (8
+        # each), uncompressed size (8), then the CRC-32 of the uncompressed records (4).
+        self.bio.seek(start + 33)
+        self.bio.write(struct.pack('<I', zlib.crc32(data)))
+        self.bio.seek(end)
+
 
 class _Writer(Writer):
     """rosbags' Writer whose MCAP storage takes a publish time per message."""
@@ -530,7 +545,7 @@ def _open_reader(path: Path) -> Reader:
     if path.is_dir() and not (path / 'metadata.yaml').is_file():
         mcaps = sorted(p.name for p in path.glob('*.mcap'))
         hint = (f'; it holds {", ".join(mcaps)}: a recorder that did not close the bag leaves no '
-                'metadata.yaml (read the .mcap file itself, or recover it with `mcap recover`)'
+                'metadata.yaml (rebuild a readable bag from it with `fracid recover BAG`)'
                 if mcaps else '')
         raise InvalidRecordError(f'{path}: not a rosbag2 bag, there is no metadata.yaml{hint}')
     try:
@@ -541,7 +556,7 @@ def _open_reader(path: Path) -> Reader:
     except _BAG_ERRORS as exc:
         raise InvalidRecordError(
             f'{path}: the bag is truncated or corrupt, rosbags cannot read it '
-            f'({_reason(exc)})') from exc
+            f'({_reason(exc)}); `fracid recover {path}` rebuilds a bag of what is valid in it') from exc
     return reader
 
 
@@ -689,9 +704,12 @@ def _publish_times(reader, connections) -> dict[tuple[str, int, bytes], deque]:
     """
     Return the publish times of the messages in the bag's MCAP files, by (topic, log time, data).
 
-    rosbags reads log times only, so the MCAP files are read again with the mcap reader.  {} for
-    other storage, and for files the mcap reader cannot read (rosbags then says what is wrong);
-    such messages pair by log time.
+    rosbags reads log times only, so the MCAP files are read again with the mcap reader, which
+    also checks each chunk's CRC (the recorder writes them; 0, as rosbags writes, checks
+    nothing).  {} for other storage, and for files the mcap reader cannot read (rosbags then
+    says what is wrong); such messages pair by log time.
+
+    :raises InvalidRecordError: a chunk whose CRC does not match its bytes (a damaged file).
     """
     storage = reader.storage
     files = [s.path for s in getattr(storage, 'storages', [storage])
@@ -701,9 +719,12 @@ def _publish_times(reader, connections) -> dict[tuple[str, int, bytes], deque]:
     for file in files:
         try:
             with open(file, 'rb') as f:
-                for _, channel, message in make_reader(f).iter_messages(topics=topics):
+                for _, channel, message in make_reader(f, validate_crcs=True).iter_messages(topics=topics):
                     times.setdefault((channel.topic, message.log_time, bytes(message.data)),
                                      deque()).append(message.publish_time)
+        except CRCValidationError as exc:
+            raise InvalidRecordError(f'{file}: the bag is corrupt: {exc} (its bytes changed after it '
+                                     'was written)') from None
         except (McapError, *_BAG_ERRORS):
             return {}
     return times
@@ -770,7 +791,9 @@ def read_record(path: str | Path, namespace: str | None = None, *,
         base_of = {c.id: base for base, conns in found.items() for c in conns}
         wanted = [c for conns in found.values() for c in conns]
         clock = _pairing_clock(reader, pairing_clock)
-        published = _publish_times(reader, wanted) if clock == 'publish' else {}
+        published = _publish_times(reader, wanted)      # also checks the chunks' CRCs
+        if clock != 'publish':
+            published = {}
         events = []
         statuses = []
         bad: dict[str, int] = {}
@@ -940,7 +963,9 @@ def read_messages(path: str | Path, *, pairing_clock: str | None = None
     try:
         topics = {c.topic: _bag_topic(c) for c in reader.connections}
         clock = _pairing_clock(reader, pairing_clock)
-        published = _publish_times(reader, reader.connections) if clock == 'publish' else {}
+        published = _publish_times(reader, reader.connections)     # also checks the CRCs
+        if clock != 'publish':
+            published = {}
         keyed = []
         try:
             for i, (conn, timestamp, raw) in enumerate(reader.messages()):
@@ -957,6 +982,125 @@ def read_messages(path: str | Path, *, pairing_clock: str | None = None
         reader.close()
     keyed.sort(key=lambda k: k[:2])
     return topics, [message for _, _, message in keyed]
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """What :func:`recover_bag` found in a damaged or unfinished bag, and where it put it."""
+
+    path: Path                       # the rebuilt bag
+    counts: dict                     # messages recovered, by topic
+    read_bytes: int                  # bytes of the damaged file read as valid
+    file_bytes: int
+    stopped: str                     # why the reading stopped
+
+    def describe(self) -> str:
+        """One line for the user."""
+        counts = ', '.join(f'{n} {t}' for t, n in self.counts.items()) or 'no messages'
+        return (f'{sum(self.counts.values())} messages recovered into {self.path} ({counts}); '
+                f'{self.read_bytes} of {self.file_bytes} bytes read, then {self.stopped}')
+
+
+def _mcap_file(path: Path) -> Path:
+    if path.is_dir():
+        files = sorted(path.glob('*.mcap'))
+        if len(files) != 1:
+            raise InvalidRecordError(f'{path}: expected one .mcap file in the bag, found {len(files)}')
+        return files[0]
+    return path
+
+
+def recover_bag(path: str | Path, out: str | Path | None = None, *, max_bytes: int = MAX_FILE_BYTES) -> Recovery:
+    """
+    Rebuild a readable bag from what a damaged or unfinished MCAP holds, as far as it is valid.
+
+    A recorder that was killed leaves an MCAP without its summary and a bag without
+    ``metadata.yaml``; a damaged byte makes a chunk's CRC fail.  The file is read as a stream,
+    record by record, every chunk's CRC checked (where the writer wrote one), until its end or
+    the first record that cannot be read; the schemas, channels and messages read so far are
+    written into a new bag, with each message's log and publish times and each topic's QoS
+    (so a replay latches the status again) and the old ``metadata.yaml``'s custom data where
+    there is one.
+
+    :param path: the bag directory or its ``.mcap`` file.
+    :param out: the new bag directory (it must not exist); default ``<path>_recovered``.
+    :param max_bytes: the largest .mcap read (its messages are held in memory).
+    :raises InvalidRecordError: no .mcap, one larger than ``max_bytes``, an existing ``out``, or
+        nothing readable at all.
+    """
+    import yaml
+    from mcap.records import Channel
+    from mcap.records import Message
+    from mcap.records import Schema
+    from mcap.stream_reader import StreamReader
+
+    path = Path(path)
+    if not path.exists():
+        raise InvalidRecordError(f'{path}: no such bag')
+    file = _mcap_file(path)
+    special = _special_file(file)
+    if special is not None:
+        raise InvalidRecordError(f'{file}: {special}, not a regular file')
+    if out is None:
+        out = path.with_name(f'{path.stem if path.is_file() else path.name}_recovered')
+    out = Path(out)
+    if out.exists():
+        raise InvalidRecordError(f'{out}: exists already; give another --out')
+    schemas, channels, messages = {}, {}, []
+    size = file.stat().st_size
+    if size > max_bytes:
+        raise InvalidRecordError(f'{file}: {size} bytes, more than the {max_bytes} read (--max-file-size)')
+    read = 0
+    stopped = 'the end of the file'
+    try:
+        with open(file, 'rb') as f:
+            stream = StreamReader(f, validate_crcs=True, record_size_limit=max(size, 1))
+            try:
+                for record in stream.records:
+                    if isinstance(record, Schema):
+                        schemas[record.id] = record
+                    elif isinstance(record, Channel):
+                        channels[record.id] = record
+                    elif isinstance(record, Message):
+                        messages.append(record)
+                    read = f.tell()
+            except EndOfFile:
+                stopped = 'the end of the file (cut short: the writer did not close it)'
+            except CRCValidationError as exc:
+                stopped = f'a damaged chunk ({exc})'
+            except (McapError, *_BAG_ERRORS) as exc:
+                stopped = f'a record that cannot be read ({_reason(exc)}): the file ends there or is damaged'
+    except PermissionError as exc:
+        raise InvalidRecordError(f'cannot read {exc.filename or file}: permission denied') from exc
+    topics, latched = {}, []
+    for channel in channels.values():
+        schema = schemas.get(channel.schema_id)
+        if schema is None or schema.encoding != 'ros2msg' or channel.message_encoding != 'cdr':
+            continue
+        topics[channel.topic] = schema.name
+        if 'durability: transient_local' in channel.metadata.get('offered_qos_profiles', ''):
+            latched.append(channel.topic)
+    if not topics:
+        raise InvalidRecordError(f'{file}: nothing readable to recover (no ROS 2 channel before '
+                                 f'{stopped})')
+    custom = {}
+    meta = path / 'metadata.yaml' if path.is_dir() else None
+    if meta is not None and meta.is_file():
+        try:
+            info = yaml.safe_load(meta.read_text()) or {}
+            custom = dict((info.get('rosbag2_bagfile_information') or {}).get('custom_data') or {})
+        except (OSError, yaml.YAMLError, AttributeError, TypeError, ValueError):
+            custom = {}
+    writer = BagWriter(out, topics, latched=latched, custom_data={str(k): str(v) for k, v in custom.items()})
+    try:
+        for message in sorted(messages, key=lambda m: m.log_time):
+            channel = channels.get(message.channel_id)
+            if channel is None or channel.topic not in topics:
+                continue
+            writer.write(channel.topic, message.log_time, message.data, publish_time=message.publish_time)
+    finally:
+        writer.close()
+    return Recovery(out, writer.counts, read, size, stopped)
 
 
 def bag_summary(path: str | Path) -> dict[str, tuple[str, int]]:

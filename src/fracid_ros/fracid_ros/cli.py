@@ -226,6 +226,15 @@ def build_parser() -> argparse.ArgumentParser:
                        'pace (or --rate times faster), with /clock, for the live recorder and identifier.')
     from fracid_ros import replay
     replay.add_arguments(p)
+    p = sub.add_parser('recover', parents=[debug], help='rebuild a readable bag from a damaged or unfinished one',
+                       description='Read a bag\'s MCAP as a stream, as far as it is valid (every chunk\'s CRC '
+                       'checked), and write what it holds into a new bag: the bag of a recorder that was '
+                       'killed has no summary and no metadata.yaml, and readers refuse it.')
+    p.add_argument('bag', type=Path, help='the bag directory or its .mcap file')
+    p.add_argument('-o', '--out', type=Path, default=None,
+                   help='the new bag directory (default: BAG_recovered; it must not exist)')
+    p.add_argument('--max-file-size', type=_mebibytes, default=MAX_FILE_BYTES, metavar='MIB',
+                   help=f'largest .mcap read, in MiB (default: {MAX_FILE_BYTES // 2**20})')
 
     return parser
 
@@ -530,9 +539,16 @@ def _replay(args: argparse.Namespace, argv=None) -> int:
     return replay.run(args)
 
 
+def _recover(args: argparse.Namespace, argv=None) -> int:
+    from fracid_ros import bag_io
+    recovery = bag_io.recover_bag(args.bag, args.out, max_bytes=args.max_file_size)
+    print(f'# {args.bag}: {recovery.describe()}')
+    return 0
+
+
 #: Sub-command -> handler(args, argv) returning the exit status.
 COMMANDS = {'identify': _identify, 'validate': _validate, 'compare': _compare, 'tune': _tune,
-            'replay': _replay}
+            'replay': _replay, 'recover': _recover}
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None):

@@ -518,3 +518,74 @@ def test_bag_io_needs_no_rclpy():
     code = 'import sys, fracid_ros.bag_io; assert "rclpy" not in sys.modules'
     done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
+
+
+# --------------------------------------------------------------------------- crashes and damage
+def recorder_bag(path, log, crash_after=None):
+    """
+    Write ``log`` with the recorder's BagWriter, a chunk per 20 messages.
+
+    ``crash_after``: copy the bag as it is on disk after that many messages (what a SIGKILL
+    leaves: the chunks pushed so far, no summary, no metadata.yaml) into ``path``; the writer
+    then closes its own bag elsewhere.
+    """
+    topics = {}
+    for topic, msgtype, _, _ in log.messages:
+        topics.setdefault(topic, msgtype)
+    live = path.with_name(path.name + '_live') if crash_after is not None else path
+    writer = bag_io.BagWriter(live, topics, latched=[t for t in topics if t.endswith('experiment_status')],
+                              custom_data={bag_io.PAIRING_CLOCK_KEY: 'publish'})
+    for i, (topic, _, at, raw) in enumerate(log.messages):
+        writer.write(topic, at, raw, publish_time=at)
+        if i % 20 == 19:
+            writer.flush()
+        if crash_after is not None and i + 1 == crash_after:
+            path.mkdir()
+            (path / f'{path.name}.mcap').write_bytes((live / f'{live.name}.mcap').read_bytes())
+    writer.close()
+    return path
+
+
+def test_a_killed_recorder_s_bag_is_refused_with_the_way_out_and_recovered_as_far_as_it_was_pushed(tmp_path):
+    log = Log('/rig').experiment(n=60, k0=20)
+    bag = recorder_bag(tmp_path / 'killed', log, crash_after=105)     # 5 chunks of 20 are on disk
+    assert not (bag / 'metadata.yaml').exists()
+    with pytest.raises(InvalidRecordError, match='no metadata.yaml.*fracid recover'):
+        bag_io.read_record(bag)
+    with pytest.raises(InvalidRecordError, match='truncated or corrupt.*fracid recover'):
+        bag_io.read_record(bag / 'killed.mcap')
+    recovery = bag_io.recover_bag(bag)
+    assert recovery.path == tmp_path / 'killed_recovered'
+    assert sum(recovery.counts.values()) == 100 and 'the end of the file' in recovery.stopped
+    record = bag_io.read_record(recovery.path)
+    # 100 messages: idle, samples 0-20, running, samples 21-48
+    np.testing.assert_array_equal(record.as_array(), expected(range(49), 20 * H))
+    assert bag_io.read_messages(recovery.path)[0]['/rig/experiment_status'].latched
+    with pytest.raises(InvalidRecordError, match='exists already'):
+        bag_io.recover_bag(bag)
+
+
+def test_a_byte_changed_in_a_chunk_is_caught_by_its_crc(tmp_path):
+    log = Log('/rig').experiment(n=60, k0=20)
+    bag = recorder_bag(tmp_path / 'run', log)
+    np.testing.assert_array_equal(bag_io.read_record(bag).as_array(), expected(range(60), 20 * H))
+    file = bag / 'run.mcap'
+    data = bytearray(file.read_bytes())
+    target = state(45 * H, y(45))                       # message 93: in the fifth chunk
+    at = data.find(target)
+    assert at > 0
+    data[at + len(target) - 3] ^= 0x01                   # y2 of sample 45, a bit off
+    file.write_bytes(bytes(data))
+    for clock in ('publish', 'receive'):
+        with pytest.raises(InvalidRecordError, match='corrupt: crc validation failed in Chunk'):
+            bag_io.read_record(bag, pairing_clock=clock)
+    recovery = bag_io.recover_bag(bag, tmp_path / 'rebuilt')
+    assert 'a damaged chunk' in recovery.stopped and sum(recovery.counts.values()) == 80
+
+
+def test_fracid_recover_rebuilds_the_bag_and_says_how_much(tmp_path):
+    from fracid_ros import cli
+    bag = recorder_bag(tmp_path / 'killed', Log('/rig').experiment(n=60, k0=20), crash_after=105)
+    assert cli.main(['recover', str(bag), '--out', str(tmp_path / 'back')]) == 0
+    assert bag_io.read_record(tmp_path / 'back').as_array().shape == (6, 49)
+    assert cli.main(['recover', str(tmp_path / 'none')]) == 2

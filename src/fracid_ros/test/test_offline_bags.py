@@ -183,7 +183,8 @@ def test_bad_messages_are_one_warning_line_and_the_rest_is_used(tmp_path, capsys
 
 @pytest.mark.parametrize('damage, match', [
     (lambda data: data[:len(data) // 2], r'the bag is truncated or corrupt, rosbags cannot read it '
-                                         r'\(ReaderError: File end magic is invalid.\)$'),
+                                         r'\(ReaderError: File end magic is invalid.\); `fracid recover '
+                                         r'.*` rebuilds a bag of what is valid in it$'),
     (lambda data: data[:8], r'the bag is truncated or corrupt'),
     (lambda data: b'', r'the bag is truncated or corrupt'),
     (lambda data: b'garbage ' * 100, r'the bag is truncated or corrupt'),
