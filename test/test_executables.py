@@ -352,3 +352,40 @@ def test_sigint_while_recording_closes_the_bag_with_every_message_received(
         report.append(f'{len(stamps)} states to k = {last}, {due} due; exit in '
                       f'{recorder.exit_time():.2f} s')
     print('\n' + '\n'.join(report))
+
+
+def test_a_recorder_killed_while_recording_leaves_a_bag_that_fracid_recover_rebuilds(
+        ros_context, spin, wait, tmp_path, environment):
+    # SIGKILL: no handler runs, the bag keeps what was pushed to the file (every flush_period).
+    env = {**environment, 'ROS_DOMAIN_ID': str(ros_context.get_domain_id()),
+           'PYTHONUNBUFFERED': '1', 'ROS_LOG_DIR': str(tmp_path / 'ros_log')}
+    namespace = f'/killed_rec_{uuid.uuid4().hex[:8]}'
+    bags = tmp_path / 'bags'
+    rig = Rig(ros_context, namespace)
+    with spin(ros_context, [rig]):
+        recorder = Process('recorder', [
+            '--ros-args', '-r', f'__ns:={namespace}', '-p', 'samples:=1048576',
+            '-p', 'pre_window:=2.0', '-p', 'flush_period:=0.2', '-p', f'bag_directory:={bags}'],
+            env, tmp_path)
+        try:
+            assert wait(rig.matched, 30.0), recorder.tail()
+            rig.start()
+            assert wait(lambda: bags.exists() and any(bags.iterdir()), 10.0), recorder.tail()
+            time.sleep(1.5)
+            killed_at = time.monotonic()
+            recorder.proc.kill()
+            recorder.proc.wait(timeout=10.0)
+        finally:
+            rig.stop()
+    (bag,) = list(bags.iterdir())
+    assert not (bag / 'metadata.yaml').exists()
+    with pytest.raises(bag_io.InvalidRecordError, match='fracid recover'):
+        bag_io.read_record(bag)
+    recovery = bag_io.recover_bag(bag)
+    record = bag_io.read_record(recovery.path)
+    # what the recorder had pushed: at least the states published up to a flush period and the
+    # reorder delay before the kill (0.2 s + 0.1 s, with slack for a loaded machine)
+    due = max(k for at, k in rig.sent if at < killed_at - 1.0)
+    assert record.t[0] == 200 * Rig.H - 2.0 and round(record.t[-1] / Rig.H) >= due, \
+        (record.t[[0, -1]], due, recovery.describe())
+    assert np.allclose(np.diff(record.t), Rig.H)
