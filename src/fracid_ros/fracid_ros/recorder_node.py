@@ -39,7 +39,13 @@ Run:
    the log says why.  So does shutting the node down.
 
 A state or command with the wrong number of values, NaN or Inf is kept in the bag but skipped
-for the dataset, with a throttled warning.  Parameters take effect at the next recording
+for the dataset, with a throttled warning; so is a state whose stamp repeats the last one or
+leaves the stream (:class:`fracid_ros.core.stamps.StampTimeline`: stamped far ahead, or back).
+Stamps that go back and go on from there (a restarted simulator) start a fresh record, ending
+a recording under way.  The dataset fills each gap of a few lost or bad samples (inputs held,
+outputs linear, :func:`fracid_ros.core.stamps.bridge_gaps`) and says so in the log, and takes
+the offline reader's pairing checks (:func:`fracid_ros.bag_io.checked_record`), so that the
+dataset and a later read of the bag agree.  Parameters take effect at the next recording
 (``pre_window`` and ``reorder_delay`` at once); ``queue_depth`` is read-only.  After a recording
 (complete or not) the node waits for the next experiment, with what it recorded as the start of
 the next pre-window.  ``pairing_clock`` is read-only too, and is written into the bag's
