@@ -60,14 +60,14 @@ from fracid_ros import executables
 from fracid_ros.core.errors import FracidError
 from fracid_ros.core.identification import Bounds
 from fracid_ros.core.identification import CRITERIA
-from fracid_ros.core.identification import ELEMENTS
 from fracid_ros.core.identification import identify
 from fracid_ros.core.identification import IdentificationOptions
 from fracid_ros.core.identification import STRUCTURES
 from fracid_ros.core.identification import TRANSIENTS
 from fracid_ros.core.record import Record
+from fracid_ros.messages import dataset_array
+from fracid_ros.messages import model_parameters
 from fracid_ros.worker_process import ProcessCall
-import numpy as np
 from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import IntegerRange
 from rcl_interfaces.msg import ParameterDescriptor
@@ -195,71 +195,6 @@ def options_from_parameters(values):
             candidates=v['candidates'] or None, local_starts=v['local_starts'], seed=v['seed'])
     except TypeError as exc:
         raise ValueError(str(exc)) from None
-
-
-def model_parameters(result):
-    """
-    Return the ``model`` message's parameters of a result as rclpy Parameters, in message order.
-
-    Names as in ``docs/interfaces.md`` (without the node's ``model.`` prefix).
-    """
-    params = []
-    for g in ELEMENTS:
-        m = result.models[g]
-        for key in ('num_coefficients', 'num_orders', 'den_coefficients', 'den_orders'):
-            params.append(Parameter(f'{g}.{key}', Parameter.Type.DOUBLE_ARRAY,
-                                    [float(x) for x in getattr(m, key)]))
-        params.append(Parameter(f'{g}.delay', Parameter.Type.DOUBLE, float(m.delay)))
-    for out in ('y1', 'y2'):
-        params.append(Parameter(f'{out}.cost', Parameter.Type.DOUBLE, float(result.fits[out].cost)))
-    for out in ('y1', 'y2'):
-        params.append(Parameter(f'{out}.e_t', Parameter.Type.DOUBLE, float(result.fits[out].e_t)))
-    params.append(Parameter('samples', Parameter.Type.INTEGER, int(result.samples)))
-    params.append(Parameter('sample_time', Parameter.Type.DOUBLE, float(result.block_width)))
-    params.append(Parameter('structure', Parameter.Type.STRING, str(result.structure)))
-    params.append(Parameter('warnings', Parameter.Type.STRING_ARRAY,
-                            [str(w) for w in result.warnings]))
-    # Additions to the interface: the verdict and each element's 95 % frequency-response band.
-    params.append(Parameter('ok', Parameter.Type.BOOL, bool(result.ok)))
-    params.append(Parameter('reasons', Parameter.Type.STRING_ARRAY, [str(r) for r in result.reasons]))
-    for g in ELEMENTS:
-        band = result.uncertainty.get(g)
-        if band:
-            params.append(Parameter(f'{g}.band_frequencies', Parameter.Type.DOUBLE_ARRAY,
-                                    [float(w) for w in band['frequencies']]))
-            params.append(Parameter(f'{g}.band_radius', Parameter.Type.DOUBLE_ARRAY,
-                                    [float(r) if np.isfinite(r) else 1e300 for r in band['radius']]))
-    return params
-
-
-def dataset_array(msg):
-    """
-    Return the 6 x N array of a ``dataset`` message after checking its layout.
-
-    :raises ValueError: naming what is wrong with the layout.
-    """
-    dims = msg.layout.dim
-    if len(dims) != 2:
-        raise ValueError(f'layout has {len(dims)} dimension(s); expected 2 (signal, sample)')
-    for dim, label in zip(dims, ('signal', 'sample')):
-        if dim.label and dim.label != label:
-            raise ValueError(f'layout dimension labels are ({dims[0].label!r}, {dims[1].label!r}); '
-                             "expected ('signal', 'sample')")
-    rows, n = int(dims[0].size), int(dims[1].size)
-    if rows != 6:
-        raise ValueError(f'layout.dim[0] (signal) has size {rows}; expected 6 (t, u1, u2, y1, y2, '
-                         'relay)')
-    if n < 1:
-        raise ValueError('layout.dim[1] (sample) has size 0; expected samples')
-    if (dims[0].stride not in (0, 6 * n)) or (dims[1].stride not in (0, n)):
-        raise ValueError(f'layout strides ({dims[0].stride}, {dims[1].stride}) do not describe a '
-                         f'row-major 6 x {n} array; expected ({6 * n}, {n})')
-    offset = int(msg.layout.data_offset)
-    data = np.asarray(msg.data, dtype=float)
-    if data.size - offset != 6 * n:
-        raise ValueError(f'data holds {data.size - offset} values after the offset {offset}; '
-                         f'the layout says 6 x {n} = {6 * n}')
-    return data[offset:].reshape(6, n)
 
 
 class _Job:

@@ -68,6 +68,7 @@ import warnings
 from diagnostic_msgs.msg import DiagnosticArray
 from fracid_ros import bag_io
 from fracid_ros import executables
+from fracid_ros import messages
 from fracid_ros.core import stamps
 from fracid_ros.core.errors import InvalidRecordError
 from rcl_interfaces.msg import FloatingPointRange
@@ -85,7 +86,6 @@ from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import WriterError
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-from std_msgs.msg import MultiArrayDimension
 from std_srvs.srv import Trigger
 
 __all__ = ['RecorderNode', 'main']
@@ -661,14 +661,8 @@ class RecorderNode(Node):
             self._request_stop()
             return
         self._record = record
-        array = record.as_array()
-        n = array.shape[1]
-        msg = Float64MultiArray()
-        msg.layout.dim = [MultiArrayDimension(label='signal', size=6, stride=6 * n),
-                          MultiArrayDimension(label='sample', size=n, stride=n)]
-        msg.layout.data_offset = 0
-        msg.data = array.ravel().tolist()
-        self._dataset_pub.publish(msg)
+        n = len(record.t)
+        self._dataset_pub.publish(messages.dataset_message(record))
         self._datasets += 1
         self.get_logger().info(
             f'dataset published: {n} samples ({record.index_t0} before t0 = {run.t0:g} s, '

@@ -90,6 +90,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from diagnostic_msgs.msg import DiagnosticStatus
 from diagnostic_msgs.msg import KeyValue
 from fracid_ros import bag_io
+from fracid_ros import messages
+from fracid_ros.core import messages as core_messages
 from fracid_ros.core import tuning
 from fracid_ros.worker_process import ProcessCall
 from rcl_interfaces.msg import FloatingPointRange
@@ -203,25 +205,8 @@ def _described(description, lo, hi):
     return descriptor
 
 
-def loops_from_parameters(values, u_operating=None):
-    """
-    The :class:`LoopSettings` and the setpoint steps (by loop) of relay_pid's parameter values.
-
-    ``values``: name -> value for the names in :data:`READ`.  No ROS is needed.
-    """
-    p = list(values['pairing'])
-    if len(p) != 4:
-        raise ValueError(f'relay_pid pairing must be [out1, in1, out2, in2]; got {p!r}')
-    pairing = ((int(p[0]), int(p[1])), (int(p[2]), int(p[3])))
-    pids, limits, steps = [], [], []
-    for i in (1, 2):
-        pids.append(tuning.PidSettings(**{k: float(values[f'loop{i}.{k}']) for k in ('kp', 'ki', 'kd', 'b', 'c',
-                                                                                     'n')}))
-        limits.append((float(values[f'loop{i}.u_min']), float(values[f'loop{i}.u_max'])))
-        steps.append(float(values[f'loop{i}.setpoint']) - float(values[f'loop{i}.setpoint_before_step']))
-    loops = tuning.LoopSettings(float(values['sample_time']), tuple(pids), pairing, tuple(limits),
-                                str(values['anti_windup']), u_operating or (0.0, 0.0))
-    return loops, tuple(a if a else 1.0 for a in steps)
+#: relay_pid's loops from its parameter values (kept here for the tuner's readers).
+loops_from_parameters = core_messages.loops_from_values
 
 
 class TunerNode(Node):
@@ -356,9 +341,9 @@ class TunerNode(Node):
                 f'model dropped: {", ".join(strangers)} publish(es) {self._model_sub.topic_name}; '
                 f'expected only {self._model_source} (model_source)', throttle_duration_sec=5.0)
             return
-        values = {p.name: parameter_value_to_python(p.value) for p in msg.new_parameters}
+        values = messages.model_event_values(msg)
         try:
-            self._models = tuning.models_from_parameters(values)
+            self._models = core_messages.models_from_values(values)
         except ValueError as exc:
             self.get_logger().warning(f'model dropped: {exc}', throttle_duration_sec=5.0)
             return
@@ -535,7 +520,7 @@ class TunerNode(Node):
             elif not self.get_parameter('apply').value:
                 self._finish(outcome, False, 'not applied: the apply parameter is false')
             else:
-                params = tuning.relay_pid_parameters(outcome.pids)
+                params = core_messages.relay_pid_values(outcome.pids)
                 future = self._client.set_parameters([Parameter(k, value=v) for k, v in params.items()])
                 future.add_done_callback(lambda f, r=outcome: self._on_applied(f, r))
 
@@ -605,7 +590,7 @@ class TunerNode(Node):
                 self._autotuning = False
 
     def _restore_old_gains(self):
-        self._set(tuning.relay_pid_parameters(self._old_pids), 'restoring the old gains')
+        self._set(core_messages.relay_pid_values(self._old_pids), 'restoring the old gains')
         self._old_pids = None
 
     def _autotune_failed(self, reason):
@@ -788,7 +773,7 @@ class TunerNode(Node):
             return self._autotune_done(result, report, False, False, reason, 'kept', started)
         self._stage('applying the new gains')
         self._old_pids = loops.pids
-        self._set(tuning.relay_pid_parameters(result.pids), 'applying the new gains')
+        self._set(core_messages.relay_pid_values(result.pids), 'applying the new gains')
         self._wait_sim(self._now()[0] + settle, 'the loops to settle on the new gains')
         self._stage('verifying the new gains')
         try:

@@ -1827,34 +1827,15 @@ def _simc_seed(models, loops: LoopSettings) -> tuple:
 
 
 def models_from_parameters(values: dict) -> dict:
-    """
-    The four elements from the ``model`` message's parameters (``docs/interfaces.md``), as a dict
-    ``{'g11.num_coefficients': [...], ..., 'g22.delay': L}`` (other keys are ignored).
-    """
-    out = {}
-    for name in ELEMENTS:
-        try:
-            out[name] = FractionalModel.from_dict({k: values[f'{name}.{k}'] for k in (
-                'num_coefficients', 'num_orders', 'den_coefficients', 'den_orders', 'delay')})
-        except KeyError as exc:
-            raise ValueError(f'the model lacks the parameter {exc.args[0]!r}') from None
-    return out
+    """The four elements from the ``model`` message's values (:func:`fracid_ros.core.messages.models_from_values`)."""
+    from fracid_ros.core.messages import models_from_values
+    return models_from_values(values)
 
 
 def relay_pid_parameters(pids) -> dict:
-    """
-    ``{'loop1.kp': ..., 'loop1.ki': ..., 'loop1.kd': ..., 'loop1.b', 'loop1.c', 'loop1.n', 'loop2...'}``:
-    what relay_pid's ``set_parameters`` takes (it changes gains bumplessly).  relay_pid has no
-    explicit ``tf``/``tt`` parameters: PIDs that set them are refused.
-    """
-    out = {}
-    for i, p in enumerate(pids):
-        if p.tf is not None or p.tt is not None:
-            raise ValueError(f'loop {i + 1}: relay_pid takes Tf = |kd/(kp n)| and the default Tt; got tf={p.tf!r}, '
-                             f'tt={p.tt!r}')
-        for key in ('kp', 'ki', 'kd', 'b', 'c', 'n'):
-            out[f'loop{i + 1}.{key}'] = float(getattr(p, key))
-    return out
+    """relay_pid's gain parameters of the PIDs (:func:`fracid_ros.core.messages.relay_pid_values`)."""
+    from fracid_ros.core.messages import relay_pid_values
+    return relay_pid_values(pids)
 
 
 def performance_from_record(t: ArrayLike, y: ArrayLike, u: ArrayLike, loops: LoopSettings, steps: StepSequence,
