@@ -152,3 +152,19 @@ def test_an_autotune_after_a_design_on_an_arriving_model_runs_at_the_defaults(ro
         assert wait(lambda: probe.states[-1] in ('failed', 'restored', 'kept'), timeout=60.0), probe.states
         reason = reasons[-1]
         assert 'not callable' not in reason and 'start_experiment' in reason, reasons
+
+
+def test_the_shipped_parameter_file_holds_the_defaults_and_loads(ros_context):
+    # A user starts from the file: it must load, and say what the node does without it.
+    path = pathlib.Path(__file__).resolve().parents[1] / 'src' / 'fracid_ros' / 'config' / 'tuner.yaml'
+    plain = TunerNode(context=ros_context, namespace='/plain')
+    configured = TunerNode(context=ros_context, namespace='/configured',
+                           cli_args=['--ros-args', '--params-file', str(path)])
+    try:
+        names = [n for n in plain._parameters if n != 'use_sim_time']
+        assert all(plain.describe_parameter(n).description for n in names)
+        assert {n: configured.get_parameter(n).value for n in names} == \
+            {n: plain.get_parameter(n).value for n in names}
+    finally:
+        plain.destroy_node()
+        configured.destroy_node()

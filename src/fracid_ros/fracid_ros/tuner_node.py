@@ -219,7 +219,9 @@ class TunerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('tuner', **kwargs)
-        self._relay_pid = self.declare_parameter('relay_pid', 'relay_pid').value
+        self._relay_pid = self.declare_parameter('relay_pid', 'relay_pid', ParameterDescriptor(
+            description='the relay_pid node whose loops are read and set (a name relative to this node\'s '
+                        'namespace, or absolute)', read_only=True)).value
         self._model_source = self.declare_parameter('model_source', 'identifier', ParameterDescriptor(
             description='the node whose models are taken (a name relative to this node\'s namespace, or '
                         'absolute): a model topic with any other publisher is not designed on',
@@ -230,23 +232,35 @@ class TunerNode(Node):
         self.declare_parameter('apply', False, ParameterDescriptor(description='apply gains of a design on '
                                                                                'a model (auto or tune) that '
                                                                                'meet every constraint'))
-        self.declare_parameter('ms_max', 1.6, _range(1.0001, 10.0))
-        self.declare_parameter('overshoot_max', 20.0, _range(0.0, 1000.0))
-        self.declare_parameter('saturation_max', 0.0, _range(0.0, 1e6))
-        self.declare_parameter('structure', 'pid', ParameterDescriptor(additional_constraints='pid or pi'))
+        self.declare_parameter('ms_max', 1.6, _described(
+            'maximum sensitivity allowed on each loop, the other loop closed (> 1)', 1.0001, 10.0))
+        self.declare_parameter('overshoot_max', 20.0, _described(
+            "overshoot allowed on each loop's own setpoint step, %", 0.0, 1000.0))
+        self.declare_parameter('saturation_max', 0.0, _described(
+            'longest stretch an input may sit at its limit, sim s (0: 5 % of a step segment)', 0.0, 1e6))
+        self.declare_parameter('structure', 'pid', ParameterDescriptor(
+            description='the controllers designed: pid or pi (the running derivative filter ratio is kept)',
+            additional_constraints='pid or pi'))
         self.declare_parameter('setpoint_weights', False, ParameterDescriptor(
             description='design the setpoint weights b and c too (in [0, 1]); false: keep the running ones'))
         # statically typed (an empty list has no type of its own), [] when no override gave a value
-        if self.declare_parameter('steps', Parameter.Type.DOUBLE_ARRAY).value is None:
+        if self.declare_parameter('steps', Parameter.Type.DOUBLE_ARRAY, ParameterDescriptor(
+                description='setpoint step size of each loop in the design criterion (empty: relay_pid\'s '
+                            'setpoint steps)')).value is None:
             self.set_parameters([Parameter('steps', Parameter.Type.DOUBLE_ARRAY, [])])
-        self.declare_parameter('segment', 0.0, _range(0.0, 1e6))
+        self.declare_parameter('segment', 0.0, _described(
+            'sim s each step of the criterion lasts (0: eight times the slower paired element\'s delay '
+            'plus 63 % rise time)', 0.0, 1e6))
         self.declare_parameter('maxiter', 60, ParameterDescriptor(
+            description='generations of the differential-evolution search of the gains',
             integer_range=[IntegerRange(from_value=1, to_value=10000, step=1)]))
-        self.declare_parameter('seed', 0)
+        self.declare_parameter('seed', 0, ParameterDescriptor(
+            description='seed of the search (a design is deterministic for a seed)'))
         self.declare_parameter('design_process', True, ParameterDescriptor(
             description='run each design in a child process (its own interpreter and core), not in '
                         "the node's worker thread"))
-        self.declare_parameter('service_timeout', 10.0, _range(0.0, 3600.0))
+        self.declare_parameter('service_timeout', 10.0, _described(
+            "wall s to wait for relay_pid's parameter and experiment services", 0.0, 3600.0))
         self.declare_parameter('autotune.settle_time', 0.0, _described(
             'sim s the loops get to settle after the experiment and after new gains (0: one step segment)',
             0.0, 1e6))
