@@ -37,6 +37,7 @@ from fracid_ros.core.identification import identify
 from fracid_ros.core.identification import IdentificationOptions
 from fracid_ros.core.identification import STRUCTURES
 from fracid_ros.core.identification import TRANSIENTS
+from fracid_ros.core.record import format_time
 from fracid_ros.core.record import MAX_FILE_BYTES
 from fracid_ros.core.record import MAX_SAMPLES
 from fracid_ros.core.record import MIN_SAMPLES
@@ -336,7 +337,7 @@ def _identify_with_progress(record, options, progress):
 
 
 def _header(data, result) -> str:
-    line = (f'# {data.path}: {len(data.t)} samples at {data.sample_time:g} s, t0 = {data.t0:g} s; '
+    line = (f'# {data.path}: {len(data.t)} samples at {data.sample_time:g} s, t0 = {format_time(data.t0)} s; '
             f'window {result.window_start:g} s + {result.window:g} s, M = {result.samples} blocks of '
             f'{result.block_width:g} s; {result.elapsed:.2f} s')
     if data.topics:

@@ -64,6 +64,7 @@ from fracid_ros.core.identification import identify
 from fracid_ros.core.identification import IdentificationOptions
 from fracid_ros.core.identification import STRUCTURES
 from fracid_ros.core.identification import TRANSIENTS
+from fracid_ros.core.record import format_time
 from fracid_ros.core.record import Record
 from fracid_ros.messages import dataset_array
 from fracid_ros.messages import model_parameters
@@ -322,7 +323,7 @@ class IdentifierNode(Node):
         self._publish_status('running', job)
         self.get_logger().info(
             f'identifying ({trigger}): {len(record.t)} samples at {record.sample_time:g} s, '
-            f't0 = {record.t0:g} s, structure {options.structure}')
+            f't0 = {format_time(record.t0)} s, structure {options.structure}')
         self._worker = threading.Thread(target=self._fit, args=(job,), name='identifier-fit',
                                         daemon=True)
         self._worker.start()

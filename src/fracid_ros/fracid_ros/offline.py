@@ -37,6 +37,7 @@ from fracid_ros.core.metrics import frequency_error
 from fracid_ros.core.metrics import phase_crossover
 from fracid_ros.core.metrics import static_gain_error
 from fracid_ros.core.models import FractionalModel
+from fracid_ros.core.record import format_time
 from fracid_ros.core.record import MAX_FILE_BYTES
 from fracid_ros.core.record import MAX_SAMPLES
 from fracid_ros.core.record import Record
@@ -91,9 +92,9 @@ class Data:
 
     def describe(self) -> str:
         """One line: samples, sample time, span, t0 and, for a bag, the topics read."""
-        text = (f'{self.path}: {len(self.t)} samples at {self.sample_time:g} s from {self.t[0]:g} s '
+        text = (f'{self.path}: {len(self.t)} samples at {self.sample_time:g} s from {format_time(self.t[0])} s '
                 f'to {self.t[-1]:g} s, ')
-        text += f't0 = {self.t0:g} s' if self.t0 is not None else 'no relay switch'
+        text += f't0 = {format_time(self.t0)} s' if self.t0 is not None else 'no relay switch'
         if self.topics:
             text += ' (' + ', '.join(self.topics[r] for r in bag_io.TOPICS if r in self.topics) + ')'
         return text

@@ -71,6 +71,7 @@ from fracid_ros import executables
 from fracid_ros import messages
 from fracid_ros.core import stamps
 from fracid_ros.core.errors import InvalidRecordError
+from fracid_ros.core.record import format_time
 from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import IntegerRange
 from rcl_interfaces.msg import ParameterDescriptor
@@ -488,7 +489,7 @@ class RecorderNode(Node):
         if before == 0:
             self._ignored_t0 = t0
             self.get_logger().warning(
-                f'an experiment is running since t0 = {t0:g} s, but no sample before t0 came: '
+                f'an experiment is running since t0 = {format_time(t0)} s, but no sample before t0 came: '
                 'it cannot be recorded; waiting for the next one')
             return
         self._start(t0, before)
@@ -522,7 +523,7 @@ class RecorderNode(Node):
         self._window_status = None
         where = f'into {writer.path}' if writer is not None else 'without a bag'
         self.get_logger().info(
-            f'recording from t0 = {t0:g} s {where}: {before} samples before t0, '
+            f'recording from t0 = {format_time(t0)} s {where}: {before} samples before t0, '
             f'{needed} from t0 on')
         self._check_complete()
 
@@ -603,7 +604,7 @@ class RecorderNode(Node):
                           + (f' ({reason})' if reason else ''))
                 return
             if t0 is not None and t0 != run.t0:
-                self._end(f'a new experiment started (t0 = {t0:g} s)')
+                self._end(f'a new experiment started (t0 = {format_time(t0)} s)')
                 return
         self._check_complete()
 
@@ -665,7 +666,7 @@ class RecorderNode(Node):
         self._dataset_pub.publish(messages.dataset_message(record))
         self._datasets += 1
         self.get_logger().info(
-            f'dataset published: {n} samples ({record.index_t0} before t0 = {run.t0:g} s, '
+            f'dataset published: {n} samples ({record.index_t0} before t0 = {format_time(run.t0)} s, '
             f'sample time {record.sample_time:g} s); {bag}')
         if bridging:
             self.get_logger().warning(f'the dataset: {bridging.describe()}')
@@ -681,7 +682,7 @@ class RecorderNode(Node):
         paired = int((self._pairs(run.events).t >= run.t0 - _POST_TOL).sum())
         self.get_logger().warning(
             f'recording ended early: {reason}, with {paired} of {run.needed} samples from '
-            f't0 = {run.t0:g} s; no dataset. {bag or "No bag was open."}')
+            f't0 = {format_time(run.t0)} s; no dataset. {bag or "No bag was open."}')
 
     def _restart_buffer(self, events):
         # What was recorded is the newest history: it is the pre-window of the next experiment.

@@ -124,3 +124,10 @@ def test_linear_block_averages_are_exact_for_a_ramp():
     got = linear_block_averages(t, y, 1.0, 0.75, 4)
     mids = 1.0 + 0.75 * (np.arange(4) + 0.5)
     np.testing.assert_allclose(got, 2.0 * mids + 1.0, rtol=1e-12)
+
+
+def test_a_time_in_a_message_keeps_its_digits_when_it_is_an_epoch_stamp():
+    from fracid_ros.core.record import format_time
+    assert format_time(10.0) == '10' and format_time(378.25) == '378.25'
+    assert format_time(1797545459.181875) == '1797545459.182'       # %g: 1.79755e+09
+    assert format_time(float('nan')) == 'nan'

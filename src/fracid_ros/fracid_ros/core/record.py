@@ -194,6 +194,17 @@ class Record:
         return cls.from_arrays(*a[:5], relay=a[5])
 
 
+def format_time(t: float) -> str:
+    """
+    A stamp for a message: ``%g`` up to 1e5 s, with the milliseconds beyond (``%g`` prints an
+    epoch stamp as ``1.79755e+09``, which hides the time it names).
+    """
+    t = float(t)
+    if not math.isfinite(t) or abs(t) < 1e5:
+        return f'{t:g}'
+    return f'{t:.3f}'
+
+
 def file_kind(mode: int) -> str:
     """What a file of this ``st_mode`` is, for a message ('a named pipe (FIFO)', ...)."""
     for test, kind in ((stat.S_ISDIR, 'a directory'), (stat.S_ISFIFO, 'a named pipe (FIFO)'),
