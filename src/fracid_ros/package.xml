@@ -25,6 +25,9 @@
   <exec_depend>python3-yaml</exec_depend>
   <!-- the report and validation figures of fracid -->
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- launch/g1_graph.launch.py, on a ROS 2 install -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>
