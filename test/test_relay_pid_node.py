@@ -695,3 +695,20 @@ def test_main_runs_until_sigint_and_reports_bad_settings(ros_context):
     assert bad.returncode == 1
     assert 'relay_pid: error: loop1: Relay.height must be > 0' in bad.stderr
     assert proc.returncode == 0, out
+
+
+def test_states_are_read_by_their_names_when_the_plant_s_names_are_configured(ros_context):
+    node = RelayPidNode(context=ros_context, parameter_overrides=[Parameter('state_names', value='pitch,yaw')])
+    try:
+        def state(names, position):
+            msg = state_message(1.0, position)
+            msg.name = names
+            return msg
+        assert node._checked_state(state(['pitch', 'yaw'], [0.1, 0.2])) == [0.1, 0.2]
+        assert node._checked_state(state(['yaw', 'pitch'], [0.2, 0.1])) == [0.1, 0.2]   # swapped
+        assert node._checked_state(state(['y1', 'y2'], [0.1, 0.2])) is None              # another plant
+        assert node._checked_state(state([], [0.1, 0.2])) == [0.1, 0.2]                  # unnamed
+    finally:
+        node.destroy_node()
+    with pytest.raises(ValueError, match="state_names must be '' or two different names"):
+        RelayPidNode(context=ros_context, parameter_overrides=[Parameter('state_names', value='pitch')])

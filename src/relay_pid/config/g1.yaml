@@ -86,3 +86,6 @@
       watchdog_timeout: 2.0
       safe_command: [0.0, 0.0]
       max_duration: 600.0
+    # the plant's output names (y1,y2) read each state by name and drop another plant's;
+    # '' reads the positions in order
+    state_names: ''

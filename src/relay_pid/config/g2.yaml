@@ -79,3 +79,6 @@
       watchdog_timeout: 1.0
       safe_command: [0.0, 0.0]
       max_duration: 120.0
+    # the plant's output names (y1,y2) read each state by name and drop another plant's;
+    # '' reads the positions in order
+    state_names: ''

@@ -129,3 +129,6 @@
       watchdog_timeout: 1.0
       safe_command: [0.0, 0.0]
       max_duration: 60.0
+    # the plant's output names (pitch,yaw) read each state by name and drop another plant's;
+    # '' reads the positions in order
+    state_names: ''

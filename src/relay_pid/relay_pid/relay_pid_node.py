@@ -194,9 +194,21 @@ PARAMETERS = {
                               'watchdog trips', constraints='two finite values'),
     'safety.max_duration': _p(_DOUBLE, 600.0, 'abort an experiment this long after t0, in '
                               'state time [s] (0: no limit)', 0.0, 1e9),
+    'state_names': _p(_STRING, '', "the plant's output names, comma-separated (e.g. 'pitch,yaw'): "
+                      'a state whose names are these in another order is read by name, one with '
+                      'other names is dropped; empty: the positions in order, whatever the names',
+                      read_only=True, constraints="'' or two names 'y1name,y2name'"),
 }
 
 _GAIN_KEYS = ('kp', 'ki', 'kd', 'b', 'c', 'n')
+
+
+def _state_names(text):
+    """The two names of ``state_names`` as a list, [] for none; ValueError otherwise."""
+    names = [n.strip() for n in str(text).split(',')] if str(text).strip() else []
+    if names and (len(names) != 2 or not all(names) or names[0] == names[1]):
+        raise ValueError(f"state_names must be '' or two different names 'a,b'; got {text!r}")
+    return names
 _RELAY_KEYS = ('height', 'hysteresis', 'bias', 'sign', 'delay')
 
 
@@ -387,6 +399,7 @@ class RelayPidNode(Node):
                 name, spec['default'], _descriptor(name, spec)).value
         self._controller = controller_from_parameters(self._values)
         self._pairing = self._controller.pairing
+        self._state_names = _state_names(self._values['state_names'])
         self._state = 'idle'          # published status: idle, running, done, aborted
         self._start_pending = False   # start accepted, relays in at the next state
         self._reason = ''
@@ -475,6 +488,16 @@ class RelayPidNode(Node):
     def _checked_state(self, msg):
         """Return y as two floats, or None (with a throttled warning) for a bad message."""
         pos = list(msg.position)
+        names = list(msg.name)
+        expected = self._state_names
+        if expected and names and len(pos) == 2 and names != expected:
+            if sorted(names) != sorted(expected) or len(names) != 2:
+                self.get_logger().warning(
+                    f'dropped a state of {names} (expected {expected}, state_names): another '
+                    "plant's, or a miswired topic", throttle_duration_sec=2.0)
+                return None
+            # JointState names its positions: read them by name
+            pos = [pos[names.index(name)] for name in expected]
         if len(pos) != 2:
             self.get_logger().warning(
                 f'dropped a state with {len(pos)} positions (expected 2: [y1, y2])',
