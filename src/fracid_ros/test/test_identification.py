@@ -79,7 +79,8 @@ def test_collinear_inputs_give_warnings_not_a_confident_model():
     record = open_loop_record(0.1 * square, 0.05 * square)
     result = identify(record, structure='fo1', transient='off')
     assert result.input_correlation == pytest.approx(1.0)
-    assert any(w.startswith('u1 and u2 are nearly collinear over the window (corr 1.000)') for w in result.warnings)
+    assert not result.ok
+    assert result.reasons[0].startswith('u1 and u2 move together over the window (corr 1.0000)')
 
 
 def test_distinct_inputs_give_no_warning():

@@ -86,8 +86,9 @@ def test_jittered_stamps_are_fitted_from_the_actual_stamps(truth):
 
 def test_collinear_inputs_into_paths_of_the_same_dynamics_are_not_ok():
     # G2's g11 and g12 share their dynamics (both e^-s / (s + 1)^2): with u2 = u1 / 2 the record
-    # holds only g11 + g12 / 2 on y1, and no fit can split it.  (G1's paths differ in delay and
-    # time constant, which separates them even so: there the verdict may be ok, and is right.)
+    # holds only g11 + g12 / 2 on y1, and no fit can split it.  Where the paths differ (G1's in
+    # delay and time constant) only the assumed structure would split them: inputs that move
+    # together are a reason not to use the model either way.
     t = np.arange(1600) / 32.0
     square = np.sign(np.sin(2 * np.pi * t / 5.0)) * (t >= 5.0)
     g2 = make_plant('g2', 1.0 / 32.0)
@@ -97,7 +98,7 @@ def test_collinear_inputs_into_paths_of_the_same_dynamics_are_not_ok():
     result = identify(record, structure='fo2')
     assert not result.ok
     assert any('g11' in r or 'g12' in r for r in result.reasons), result.reasons
-    assert any('collinear' in n for n in result.notes)
+    assert result.reasons[0].startswith('u1 and u2 move together over the window (corr 1.0000)')
 
 
 def test_the_band_holds_the_true_response_at_the_phase_crossover_under_noise_in_the_loops(truth):

@@ -74,7 +74,8 @@ CRITERIA = ('iste', 'ise', 'itse')
 TRANSIENTS = ('auto', 'on', 'off')
 
 # Thresholds of the verdict and of the notes.
-INPUT_CORRELATION_LIMIT = 0.9       # |corr(u1, u2)| over the window
+INPUT_CORRELATION_LIMIT = 0.9       # |corr(u1, u2)| over the window: a note above it
+INPUT_COLLINEAR_LIMIT = 0.999       # and a reason not to use the model above this
 PATH_CORRELATION_LIMIT = 0.97       # |corr| of the two fitted path responses into one output
 UNCERTAINTY_LIMIT = 0.10            # 95 % band radius / |G|, at most, from 0 to w_c
 MIN_FIT_PERCENT = 50.0              # 100 (1 - ||y - yhat|| / ||y - mean y||)
@@ -643,7 +644,11 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
         window_model.append(stats['yhat'][rows] + seg.y_ref[i] - y_ss)
         for s in data.segments:
             segments_out[(s.kind, s.start)] = {'kind': s.kind, 'start': s.start, 'length': s.length}
-    if abs(prep.input_correlation) > INPUT_CORRELATION_LIMIT:
+    if abs(prep.input_correlation) > INPUT_COLLINEAR_LIMIT:
+        # one input is a multiple of the other: no record of them can tell g_i1 from g_i2
+        reasons.insert(0, f'u1 and u2 move together over the window (corr {prep.input_correlation:.4f}): the '
+                          f'record cannot separate the two paths into each output; excite the loops differently')
+    elif abs(prep.input_correlation) > INPUT_CORRELATION_LIMIT:
         notes.insert(0, f'u1 and u2 are nearly collinear over the window (corr {prep.input_correlation:.3f}); '
                         f'the record can hardly separate the paths into each output')
     structure = fits['y1'].structure if fits['y1'].structure == fits['y2'].structure else 'mixed'
