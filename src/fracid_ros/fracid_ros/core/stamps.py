@@ -71,11 +71,21 @@ class StampTimeline:
         self.held: float | None = None
         self.resolved: tuple[str, float] | None = None
         self._steps: deque = deque(maxlen=history)
+        self._period: float | None = None     # the median, taken again every few steps
+        self._since = 0
 
     @property
     def period(self) -> float | None:
         """Median of the recent steps (s); None before two stamps."""
-        return float(np.median(self._steps)) if self._steps else None
+        # A node calls this on every state: the median of 32 steps every 8th one is enough.
+        if self._steps and (self._period is None or self._since >= 8):
+            self._period = float(np.median(self._steps))
+            self._since = 0
+        return self._period if self._steps else None
+
+    def _step(self, dt: float) -> None:
+        self._steps.append(dt)
+        self._since += 1
 
     def _continues(self, before: float, t: float) -> bool:
         if not t > before:
@@ -89,6 +99,7 @@ class StampTimeline:
         self.held = None
         self.resolved = None
         self._steps.clear()
+        self._period = None
 
     def see(self, t: float) -> str:
         """Classify the stamp ``t`` (s) and advance; see the class docstring."""
@@ -105,7 +116,8 @@ class StampTimeline:
                 # from the held stamp on: a new stream (its own period starts afresh)
                 self.resolved = (RESTART, held)
                 self._steps.clear()
-                self._steps.append(t - held)
+                self._period = None
+                self._step(t - held)
                 self.last = t
                 return NEXT
             else:
@@ -115,7 +127,7 @@ class StampTimeline:
         if t == self.last:
             return REPEAT
         if self._continues(self.last, t):
-            self._steps.append(t - self.last)
+            self._step(t - self.last)
             self.last = t
             return NEXT
         self.held = t
