@@ -10,7 +10,6 @@ the sandbox refuses namespaces or netem.
 """
 
 import json
-import os
 import pathlib
 import subprocess
 import sys
@@ -23,13 +22,11 @@ from fracid_ros.core.metrics import frequency_error
 import pytest
 from trms_sim.linear import plant_spec
 
+from test_executables import CONFIG   # the shipped G1 files and the executables' packages
+from test_executables import INSTALL
+from test_executables import PACKAGE
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-INSTALL = ROOT / 'install'
-CONFIG = {'trms_sim': ROOT / 'src' / 'trms_sim' / 'config' / 'trms_sim_g1.yaml',
-          'relay_pid': ROOT / 'src' / 'relay_pid' / 'config' / 'g1.yaml',
-          'recorder': ROOT / 'src' / 'fracid_ros' / 'config' / 'recorder.yaml',
-          'identifier': ROOT / 'src' / 'fracid_ros' / 'config' / 'identifier.yaml'}
-PACKAGE = {'trms_sim': 'trms_sim', 'relay_pid': 'relay_pid', 'recorder': 'fracid_ros', 'identifier': 'fracid_ros'}
 SAMPLES = 256
 START_AT = 250.0
 TIMEOUT = 240.0
