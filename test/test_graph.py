@@ -347,12 +347,15 @@ def test_relay_pid_ends_done_because_the_recorder_stopped_the_experiment(g1_grap
     assert run.pid_status == 'done'
     assert [m for m, _ in run.probe.states('experiment_status')] == ['idle', 'running', 'done']
     assert run.done['t0'] == run.running['t0'] and run.done.get('reason', '') == ''
-    # stopped after the last sample of the window, long before max_duration (600 s after t0)
-    # would abort it; the lockstep runs on during the recorder's reorder_delay and the service
-    # call (36 s of sim time seen on a busy machine)
+    # stopped after the last sample of the window, by the recorder once its dataset was out:
+    # within seconds of wall time (in sim time that is however far the lockstep ran meanwhile,
+    # 36 s on a busy machine)
     t_end = float(run.done['t_end'])
     assert run.data[0, -1] <= t_end <= run.sim_at_end
-    assert t_end - run.data[0, -1] < 120.0, t_end
+    with run.probe.lock:
+        done_at = next(at for at, m in run.probe.received['experiment_status']
+                       if m.status[0].message == 'done')
+    assert done_at - run.dataset_at < 5.0, (done_at - run.dataset_at, t_end)
 
 
 # --------------------------------------------------------------------------- four processes
