@@ -27,6 +27,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from diagnostic_msgs.msg import KeyValue
 from fracid_ros import bag_io
 import numpy as np
+from processes import wait_or_kill
 import pytest
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy
@@ -117,11 +118,7 @@ class Process:
             pass
 
     def finish(self):
-        try:
-            code = self.proc.wait(timeout=1.0 if self.signalled_at else EXIT_TIMEOUT)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            code = f'killed ({self.proc.wait()})'
+        code = wait_or_kill(self.proc, 1.0 if self.signalled_at else EXIT_TIMEOUT)
         self._log.close()
         return code
 
@@ -389,3 +386,27 @@ def test_a_recorder_killed_while_recording_leaves_a_bag_that_fracid_recover_rebu
     assert record.t[0] == 200 * Rig.H - 2.0 and round(record.t[-1] / Rig.H) >= due, \
         (record.t[[0, -1]], due, recovery.describe())
     assert np.allclose(np.diff(record.t), Rig.H)
+
+
+def test_sigusr1_writes_the_stacks_of_a_running_executable_and_it_goes_on(
+        ros_context, tmp_path, environment):
+    # What the tests send a process that does not end before they kill it (processes.py).
+    env = {**environment, 'PYTHONUNBUFFERED': '1', 'ROS_LOG_DIR': str(tmp_path / 'ros_log'),
+           'ROS_DOMAIN_ID': str(ros_context.get_domain_id())}
+    recorder = Process('recorder', ['--ros-args', '-r', f'__ns:=/usr1_{uuid.uuid4().hex[:8]}',
+                                    '-p', f'bag_directory:={tmp_path / "bags"}'], env, tmp_path)
+    assert recorder.wait_ready(), recorder.tail()
+
+    def logged(text, timeout):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and text not in recorder.log_path.read_text():
+            time.sleep(0.05)
+        return text in recorder.log_path.read_text()
+    assert logged('waiting for an experiment', 30.0), recorder.tail()     # the node is up and spinning
+    recorder.proc.send_signal(signal.SIGUSR1)
+    assert logged('in _run', 10.0), recorder.tail()
+    assert recorder.proc.poll() is None, recorder.tail()
+    log = recorder.log_path.read_text()
+    assert 'most recent call first' in log and 'executables.py' in log, log
+    recorder.interrupt()
+    assert recorder.finish() == 0, recorder.tail()

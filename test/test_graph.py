@@ -48,6 +48,7 @@ from rcl_interfaces.msg import ParameterEvent
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter import parameter_value_to_python
+from processes import wait_or_kill
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import QoSProfile
@@ -419,7 +420,7 @@ def test_the_nodes_as_separate_processes_identify_g1(
 
     def log_tail():
         return '\n'.join(f'--- {n} (exit {p.poll()}):\n'
-                         + (tmp_path / f'{n}.log').read_text()[-1500:] for n, p in procs.items())
+                         + (tmp_path / f'{n}.log').read_text()[-4000:] for n, p in procs.items())
     try:
         with spin(ros_context, [probe]):
             for name, command in commands.items():
@@ -460,11 +461,7 @@ def test_the_nodes_as_separate_processes_identify_g1(
                 proc.send_signal(signal.SIGINT)
         codes = {}
         for name, proc in procs.items():
-            try:
-                codes[name] = proc.wait(timeout=15.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                codes[name] = f'killed ({proc.wait()})'
+            codes[name] = wait_or_kill(proc, 15.0)
         for log in logs.values():
             log.close()
     values = values_of(model)

@@ -15,12 +15,14 @@ in, the loop sees the flag within :data:`POLL_PERIOD`, the node is destroyed whi
 is still valid, then the context is shut down.  While the node's module and rclpy are still
 being imported (seconds on a loaded machine) nothing is open yet, so a signal then cuts the
 imports short.  A second signal raises KeyboardInterrupt, to get out of a shutdown that hangs
-(status 130).
+(status 130).  SIGUSR1 writes every thread's Python stack to stderr and the process goes on
+(:mod:`faulthandler`): what a process that does not end is doing, before it is killed.
 
 The same file is in each package (trms_sim, relay_pid, fracid_ros are installed separately);
 only the entry functions at the end differ.
 """
 
+import faulthandler
 import importlib
 import os
 import signal
@@ -90,6 +92,8 @@ def run(node, name, args=None):
         ``--params-file``) or the node refuses its parameters (ValueError, ParameterException),
         with ``<name>: error: <reason>`` on stderr; 130 after a second signal.
     """
+    if hasattr(signal, 'SIGUSR1') and threading.current_thread() is threading.main_thread():
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
     with _StopRequest() as stop:
         try:
             return _run(stop, node, name, args)
