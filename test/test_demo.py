@@ -14,6 +14,8 @@ import re
 import subprocess
 import sys
 
+import pytest
+
 import domain_coordinator
 from fracid_ros import bag_io
 from fracid_ros.core.identification import ELEMENTS
@@ -25,13 +27,16 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 DEMO_TIMEOUT = 180.0        # wall s (about 15 s on two cores)
 
 
-def test_the_demo_on_g1_prints_four_models_and_leaves_the_bag_and_the_model_json(tmp_path):
+@pytest.mark.parametrize('executor', ['single', 'events'])
+def test_the_demo_on_g1_prints_four_models_and_leaves_the_bag_and_the_model_json(tmp_path, executor):
+    # events: trms_sim and relay_pid on rclpy's EventsExecutor (the demo's --executor)
     bags = tmp_path / 'bags'
     with domain_coordinator.domain_id() as domain:
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_LOG_DIR=str(tmp_path / 'log'))
         done = subprocess.run(
             [sys.executable, '-m', 'fracid_ros.demo', '--plant', 'g1', '--structure', 'fo1',
-             '--bag-directory', str(bags), '--timeout', str(DEMO_TIMEOUT - 30.0)],
+             '--bag-directory', str(bags), '--timeout', str(DEMO_TIMEOUT - 30.0),
+             '--executor', executor],
             cwd=tmp_path, env=env, capture_output=True, text=True, timeout=DEMO_TIMEOUT)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     out = done.stdout
@@ -56,3 +61,5 @@ def test_the_demo_on_g1_prints_four_models_and_leaves_the_bag_and_the_model_json
             assert frequency_error(fitted, true[i][j]) <= 2.0, printed[g]
     assert re.search(r'e_f \(eq\. 36.*g22 [\d.e-]+ %', out)
     assert re.search(r'call -> model [\d.]+ s', out)
+    assert re.search(r'stages: start-up [\d.]+ s; lockstep to t0 [\d.]+ s \(\d+ samples/s\); '
+                     r'experiment recorded [\d.]+ s; dataset to model [\d.]+ s', out), out

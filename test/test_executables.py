@@ -395,8 +395,15 @@ def test_sigusr1_writes_the_stacks_of_a_running_executable_and_it_goes_on(
            'ROS_DOMAIN_ID': str(ros_context.get_domain_id())}
     recorder = Process('recorder', ['--ros-args', '-r', f'__ns:=/usr1_{uuid.uuid4().hex[:8]}',
                                     '-p', f'bag_directory:={tmp_path / "bags"}'], env, tmp_path)
-    assert recorder.wait_ready(), recorder.tail()
+    try:
+        assert recorder.wait_ready(), recorder.tail()
+        _stacks_are_written_and_it_goes_on(recorder)
+    finally:
+        recorder.interrupt()
+    assert recorder.finish() == 0, recorder.tail()
 
+
+def _stacks_are_written_and_it_goes_on(recorder):
     def logged(text, timeout):
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline and text not in recorder.log_path.read_text():
@@ -408,5 +415,28 @@ def test_sigusr1_writes_the_stacks_of_a_running_executable_and_it_goes_on(
     assert recorder.proc.poll() is None, recorder.tail()
     log = recorder.log_path.read_text()
     assert 'most recent call first' in log and 'executables.py' in log, log
-    recorder.interrupt()
-    assert recorder.finish() == 0, recorder.tail()
+
+
+def test_the_executor_option_is_taken_before_ros_args_and_checked():
+    from fracid_ros.executables import executor_choice
+    assert executor_choice(['x', '--ros-args', '-p', 'a:=1']) == (['x', '--ros-args', '-p', 'a:=1'], 'single')
+    assert executor_choice(['x', '--executor', 'events', '--ros-args', '-r', '__ns:=/a']) == \
+        (['x', '--ros-args', '-r', '__ns:=/a'], 'events')
+    assert executor_choice(['x', '--executor=single']) == (['x'], 'single')
+    # after --ros-args it is not the option (rcl then refuses it as a ROS argument)
+    assert executor_choice(['x', '--ros-args', '--executor', 'events'])[1] == 'single'
+    with pytest.raises(ValueError, match='--executor threads: expected single or events'):
+        executor_choice(['x', '--executor', 'threads'])
+    with pytest.raises(ValueError, match='needs a value'):
+        executor_choice(['x', '--executor'])
+    with pytest.raises(ValueError, match='--executor events: expected single'):
+        executor_choice(['x', '--executor', 'events'], ('single',))
+
+
+@pytest.mark.parametrize('name', ['identifier', 'recorder'])
+def test_a_node_that_cannot_run_on_the_events_executor_refuses_it_with_status_1(name, tmp_path, environment):
+    done = subprocess.run([executable(name), '--executor', 'events', '--ros-args', '-r', '__ns:=/refuse'],
+                          env={**environment, 'ROS_LOG_DIR': str(tmp_path)}, capture_output=True,
+                          text=True, timeout=60.0)
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert f'{name}: error: --executor events: expected single' in done.stderr, done.stderr

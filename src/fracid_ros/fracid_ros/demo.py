@@ -128,6 +128,8 @@ def node_commands(experiment: Experiment, args: argparse.Namespace) -> dict[str,
                 '-p', f'pre_window:={experiment.pre_window!r}',
                 '-p', f'bag_directory:={args.bag_directory.resolve()}',
                 '-p', f'bag_prefix:={args.bag_prefix or _stem(experiment.plant)}']
+    if getattr(args, 'executor', None):     # the simulator and the controller (see --executor)
+        ros = ['--executor', args.executor, *ros]
     controller = pathlib.Path(experiment.controller_config)
     if not controller.is_absolute():
         controller = _share('relay_pid') / 'config' / controller
@@ -282,6 +284,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--bag-directory', type=pathlib.Path, default=pathlib.Path('bags'))
     parser.add_argument('--bag-prefix', default=None,
                         help='bag names <prefix>_<date>_<time> (default: the plant)')
+    parser.add_argument('--executor', choices=('single', 'events'), default=None,
+                        help="the executor of trms_sim and relay_pid (default: single; the "
+                        'recorder and the identifier run on single)')
     parser.add_argument('--timeout', type=float, default=240.0,
                         help='wall s for the whole run before giving up')
     return parser
@@ -352,6 +357,7 @@ def main(argv: list[str] | None = None) -> int:
                                                stderr=subprocess.STDOUT)
             _say(f'started {name}')
         started = time.monotonic()
+        startup = started - began
         last_report = 0.0
         while watcher.sim_time < experiment.start_at:
             alive_or_raise()
@@ -370,8 +376,12 @@ def main(argv: list[str] | None = None) -> int:
         if not answer.success:
             raise RuntimeError(f'start_experiment refused: {answer.message}')
         called = time.monotonic()
+        rate = watcher.sim_time / experiment.sample_time / max(called - started, 1e-9)
+        to_t0 = (f'lockstep to t0 {called - started:.1f} s ({rate:.0f} samples/s)'
+                 if args.mode == 'lockstep' else f'to t0 {called - started:.1f} s')
         _say(f'start_experiment at sim t = {watcher.sim_time:.2f} s: {answer.message}')
         last_state = None
+        recorded_at = None
         while watcher.model is None:
             alive_or_raise()
             ident = watcher.last('identification_status')
@@ -384,6 +394,8 @@ def main(argv: list[str] | None = None) -> int:
                 _say(f'sim t = {watcher.sim_time:6.1f} s; experiment {state[0]}, '
                      f'identification {state[1] or "waiting for the dataset"}')
                 last_state, last_report = state, now
+            if recorded_at is None and status and status[1] == 'done':
+                recorded_at = now
             if status and status[1] == 'aborted':
                 raise RuntimeError(f"the experiment was aborted: {status[2].get('reason', '')}")
             if (args.mode == 'lockstep' and status and status[1] == 'done'
@@ -420,8 +432,11 @@ def main(argv: list[str] | None = None) -> int:
             path = bag.with_name(bag.name + '.model.json')
             path.write_text(json.dumps(model_json(models, values), indent=2) + '\n')
             _say(f'bag {bag}; model {path}')
+        recorded_at = recorded_at or model_at
         _say(f'call -> model {model_at - called:.1f} s (fit {fit_s} s); whole run '
              f'{time.monotonic() - began:.1f} s')
+        _say(f'stages: start-up {startup:.1f} s; {to_t0}; experiment recorded '
+             f'{recorded_at - called:.1f} s; dataset to model {model_at - recorded_at:.1f} s')
         code = 0
     except (RuntimeError, TimeoutError, FileNotFoundError) as exc:
         print(f'demo: {exc}', file=sys.stderr)

@@ -18,6 +18,13 @@ imports short.  A second signal raises KeyboardInterrupt, to get out of a shutdo
 (status 130).  SIGUSR1 writes every thread's Python stack to stderr and the process goes on
 (:mod:`faulthandler`): what a process that does not end is doing, before it is killed.
 
+The executor: ``--executor single`` (rclpy's SingleThreadedExecutor, the default) or
+``--executor events`` (``rclpy.experimental.EventsExecutor``, C++: less Python per message),
+before ``--ros-args``.  In these wheels the EventsExecutor runs trms_sim and relay_pid; it does
+not support guard conditions (the identifier's and the tuner's hand-back of a fit) nor raw
+subscriptions with message info (the recorder's, which keep the serialized messages and their
+reception stamps), so those three take ``single`` only.
+
 The same file is in each package (trms_sim, relay_pid, fracid_ros are installed separately);
 only the entry functions at the end differ.
 """
@@ -29,11 +36,14 @@ import signal
 import sys
 import threading
 
-__all__ = ['POLL_PERIOD', 'run', 'trms_sim']
+__all__ = ['DEFAULT_EXECUTOR', 'EXECUTORS', 'POLL_PERIOD', 'executor_choice', 'run', 'trms_sim']
 
 #: s: the longest the executor waits before the loop looks at the stop flag again
 POLL_PERIOD = 0.1
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: the executors ``--executor`` chooses from
+EXECUTORS = ('single', 'events')
+DEFAULT_EXECUTOR = 'single'
 
 
 class _Interrupted(BaseException):
@@ -73,6 +83,35 @@ def _fail(name, error):
     return 1
 
 
+def executor_choice(argv, executors=EXECUTORS):
+    """
+    ``argv`` without the ``--executor`` option (before ``--ros-args``), and the executor named.
+
+    :raises ValueError: an executor not in ``executors``, or the option without a value.
+    """
+    argv = list(argv)
+    end = argv.index('--ros-args') if '--ros-args' in argv else len(argv)
+    choice = DEFAULT_EXECUTOR
+    rest = []
+    i = 0
+    while i < len(argv):
+        arg = argv[i]
+        if i < end and (arg == '--executor' or arg.startswith('--executor=')):
+            if '=' in arg:
+                choice = arg.split('=', 1)[1]
+            elif i + 1 < end:
+                choice = argv[i + 1]
+                i += 1
+            else:
+                raise ValueError('--executor needs a value: ' + ' or '.join(executors))
+        else:
+            rest.append(arg)
+        i += 1
+    if choice not in executors:
+        raise ValueError(f'--executor {choice}: expected ' + ' or '.join(executors))
+    return rest, choice
+
+
 def _node_class(node):
     if isinstance(node, str):
         module, _, attr = node.partition(':')
@@ -80,14 +119,16 @@ def _node_class(node):
     return node
 
 
-def run(node, name, args=None):
+def run(node, name, args=None, executors=EXECUTORS):
     """
     Run a node until SIGINT, SIGTERM or an external shutdown; return the exit status.
 
     :param node: the node class (called without arguments; it reads its parameters), or
         ``'module:Class'`` to import once the signals are taken over.
     :param name: the executable's name, for the one-line error message.
-    :param args: command-line arguments for ``rclpy.init`` (None: ``sys.argv``).
+    :param args: command-line arguments for ``rclpy.init`` (None: ``sys.argv``), with
+        ``--executor single|events`` before ``--ros-args`` if wanted.
+    :param executors: the executors this node can run on.
     :returns: 0 after a signal or an external shutdown; 1 when rcl cannot start (an unreadable
         ``--params-file``) or the node refuses its parameters (ValueError, ParameterException),
         with ``<name>: error: <reason>`` on stderr; 130 after a second signal.
@@ -96,7 +137,7 @@ def run(node, name, args=None):
         faulthandler.register(signal.SIGUSR1, all_threads=True)
     with _StopRequest() as stop:
         try:
-            return _run(stop, node, name, args)
+            return _run(stop, node, name, args, executors)
         except _Interrupted:
             return 0
         except KeyboardInterrupt:
@@ -104,7 +145,11 @@ def run(node, name, args=None):
             return 130
 
 
-def _run(stop, node, name, args):
+def _run(stop, node, name, args, executors):
+    try:
+        args, executor_name = executor_choice(sys.argv if args is None else args, executors)
+    except ValueError as error:
+        return _fail(name, error)
     node_class = _node_class(node)
     import rclpy
     from rclpy.exceptions import ParameterException
@@ -129,7 +174,11 @@ def _run(stop, node, name, args):
             instance = node_class()
         except (ValueError, ParameterException) as error:
             return _fail(name, error)
-        executor = SingleThreadedExecutor()
+        if executor_name == 'events':
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+        else:
+            executor = SingleThreadedExecutor()
         executor.add_node(instance)
         while stop.signal is None and rclpy.ok():
             executor.spin_once(timeout_sec=POLL_PERIOD)

@@ -20,9 +20,12 @@ Two representations of every operator live here:
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 from numpy.typing import ArrayLike
 from numpy.typing import NDArray
+from scipy import fft as _fft
 from scipy.special import digamma
 from scipy.special import gammaln
 
@@ -305,6 +308,31 @@ def _fft_size(n: int) -> int:
     return 1 << max(1, int(n - 1).bit_length())
 
 
+#: threads for a batch of transforms (scipy.fft's ``workers``): the fits' batches are large
+#: enough to use both cores of a small machine
+FFT_WORKERS = min(2, os.cpu_count() or 1)
+
+
+def convolution_size(m: int) -> int:
+    """The transform length for causal convolutions of two length-``m`` rows (no wrap-around)."""
+    return _fft_size(2 * m - 1)
+
+
+def spectrum(a: ArrayLike, n: int) -> NDArray:
+    """The real transform of the last axis of ``a`` zero-padded to ``n``: one factor of a convolution."""
+    return _fft.rfft(np.asarray(a, dtype=float), n, workers=FFT_WORKERS)
+
+
+def convolve_spectra(fa: NDArray, fb: NDArray, n: int, m: int) -> FloatArray:
+    """
+    First ``m`` terms of the causal convolution of the rows whose spectra (:func:`spectrum`, length
+    ``n``) are ``fa`` and ``fb``; leading axes broadcast.  A spectrum used in several products is
+    computed once.
+    """
+    with np.errstate(over='ignore', invalid='ignore'):
+        return _fft.irfft(fa * fb, n, workers=FFT_WORKERS)[..., :m]
+
+
 def causal_convolve(a: ArrayLike, b: ArrayLike, m: int | None = None) -> FloatArray:
     """
     First ``m`` terms of the causal convolution of the last axes of ``a`` and ``b`` (by FFT).
@@ -320,8 +348,7 @@ def causal_convolve(a: ArrayLike, b: ArrayLike, m: int | None = None) -> FloatAr
     # Candidates of the global search may diverge; their overflow is detected downstream
     # (kernel_diverges), not an error here.
     with np.errstate(over='ignore', invalid='ignore'):
-        out = np.fft.irfft(np.fft.rfft(a, n) * np.fft.rfft(b, n), n)
-    return out[..., :m]
+        return convolve_spectra(spectrum(a, n), spectrum(b, n), n, m)
 
 
 def series_inverse(d: ArrayLike) -> FloatArray:

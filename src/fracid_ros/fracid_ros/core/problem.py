@@ -27,9 +27,12 @@ import numpy as np
 
 from fracid_ros.core.haar import block_pulse_integral_row_derivative
 from fracid_ros.core.haar import causal_convolve
+from fracid_ros.core.haar import convolution_size
+from fracid_ros.core.haar import convolve_spectra
 from fracid_ros.core.haar import held_input_integral_row
 from fracid_ros.core.haar import held_input_integral_row_derivative
 from fracid_ros.core.haar import series_inverse
+from fracid_ros.core.haar import spectrum
 from fracid_ros.core.models import FractionalModel
 from fracid_ros.core.models import kernel_diverges
 
@@ -326,6 +329,7 @@ class OutputProblem:
         self.segments, self.m_fine = segments, grid
         self.blocks = len(rows)
         self.evaluations = 0
+        self._input_spectra = {}                           # path -> spectrum of its inputs
         self._level_rows = []
         for g in range(segments):
             members = np.flatnonzero(groups == g)
@@ -415,7 +419,8 @@ class OutputProblem:
         path = self.paths[j]
         g = path.kernels(theta, self.m_fine, self.h)
         bad = kernel_diverges(g) | path.unstable(theta)
-        z = causal_convolve(self.inputs[:, j], g[:, None, :], self.m_fine)
+        nfft = convolution_size(self.m_fine)
+        z = convolve_spectra(self._input_spectrum(j, nfft), spectrum(g, nfft)[:, None, :], nfft, self.m_fine)
         y = self._rows(z, j)[:, None]
         if steps and len(self._step_segments):
             y = np.concatenate([y, self._step_rows(np.cumsum(g, axis=-1))], axis=1)
@@ -441,13 +446,18 @@ class OutputProblem:
         p = theta.shape[0]
         mf = self.m_fine
         n, d, dn, dd = path.operator_rows(theta, mf, self.h, derivatives=True)
-        inv_d = series_inverse(d)
-        g = causal_convolve(n, inv_d, mf)
+        # Each row's spectrum is taken once and shared by the products it enters (all causal
+        # convolutions of length-mf rows, without wrap-around at nfft).
+        nfft = convolution_size(mf)
+        inv_d = spectrum(series_inverse(d), nfft)                            # (p, f)
+        g = convolve_spectra(spectrum(n, nfft), inv_d, nfft, mf)            # (p, mf)
         bad = kernel_diverges(g) | path.unstable(theta)
-        dg = causal_convolve(inv_d[:, None, :], dn - causal_convolve(g[:, None, :], dd, mf), mf)   # (p, k, mf)
-        u = self.inputs[:, j]                                               # (S, mf)
-        z = causal_convolve(u, g[:, None, :], mf)                           # (p, S, mf)
-        dz = causal_convolve(u, dg[:, :, None, :], mf)                      # (p, k, S, mf)
+        g_hat = spectrum(g, nfft)
+        dn_dd = dn - convolve_spectra(g_hat[:, None, :], spectrum(dd, nfft), nfft, mf)
+        dg = convolve_spectra(inv_d[:, None, :], spectrum(dn_dd, nfft), nfft, mf)     # (p, k, mf)
+        u_hat = self._input_spectrum(j, nfft)                                # (S, f)
+        z = convolve_spectra(u_hat, g_hat[:, None, :], nfft, mf)            # (p, S, mf)
+        dz = convolve_spectra(u_hat, spectrum(dg, nfft)[:, :, None, :], nfft, mf)     # (p, k, S, mf)
         y = self._rows(z, j)[:, None]
         dy = self._rows(dz, j, derivative=True)[:, None]
         if steps and len(self._step_segments):
@@ -457,6 +467,12 @@ class OutputProblem:
         y[bad] = np.nan
         self.evaluations += p
         return y, dy
+
+    def _input_spectrum(self, j: int, nfft: int) -> np.ndarray:
+        """The spectrum of path j's input in each segment, (S, nfft/2 + 1): the data's, computed once."""
+        if (j, nfft) not in self._input_spectra:
+            self._input_spectra[(j, nfft)] = spectrum(self.inputs[:, j], nfft)
+        return self._input_spectra[(j, nfft)]
 
     def linear_fit(self, weighted_columns: np.ndarray) -> tuple:
         """
