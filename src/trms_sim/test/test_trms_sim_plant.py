@@ -292,3 +292,65 @@ def test_unreliable_fractional_element_is_refused_at_construction():
     element = TransferElement.first_order(1.0, 1.0, order=math.pi / 1.75)
     with pytest.raises(InverseLaplaceError, match='principal sheet'):
         LinearTitoPlant(diagonal(element), 0.5)
+
+
+def _random_rational(rng):
+    """A random proper rational element: order 0-3, a dead time of any fraction of a sample."""
+    kind = rng.integers(0, 5)
+    delay = float(rng.choice([0.0, rng.uniform(0, 3.0), round(rng.uniform(0, 3.0), 1)]))
+    gain = float(rng.uniform(-5, 5))
+    if kind == 0:
+        return TransferElement.constant(gain, delay)
+    if kind == 1:
+        return TransferElement.first_order(gain, float(rng.uniform(0.05, 20)), delay)
+    if kind == 2:
+        return TransferElement.second_order(gain, float(rng.uniform(0.01, 30)), float(rng.uniform(0.0, 10)), delay)
+    if kind == 3:      # biproper: a zero, feedthrough D != 0
+        return TransferElement((float(rng.uniform(-3, 3)), gain), (1.0, 0.0),
+                               (float(rng.uniform(0.1, 5)), 1.0), (1.0, 0.0), delay)
+    # third order with a zero (lead-lag times a lightly damped pair)
+    return TransferElement((float(rng.uniform(0.1, 2)), gain), (1.0, 0.0),
+                           (float(rng.uniform(0.5, 3)), float(rng.uniform(0.5, 3)),
+                            float(rng.uniform(0.1, 3)), 1.0), (3.0, 2.0, 1.0, 0.0), delay)
+
+
+@pytest.mark.parametrize('seed', range(12))
+def test_rational_elements_step_by_their_recursion_exactly_as_the_table_sum(seed):
+    # Random rational plants (some with a fractional element too, which keeps the table path),
+    # random sample times, initial inputs and held inputs with steps and ramps: stepping (the
+    # O(1) recursion for rational elements) equals the batch's exact table sum.
+    rng = np.random.default_rng(seed)
+    h = float(rng.choice([0.01, 0.05, 0.25, 1.0]))
+    elements = [[_random_rational(rng) for _ in range(2)] for _ in range(2)]
+    if seed % 3 == 0:
+        elements[1][0] = TransferElement.first_order(0.7, 3.0, 0.35, order=0.6)
+    u0 = rng.uniform(-1, 1, 2)
+    plant = LinearTitoPlant(elements, h, initial_input=u0)
+    n = int(rng.integers(200, 1500))
+    u = np.cumsum(rng.normal(0, 0.3, (n, 2)) * (rng.random((n, 2)) < 0.1), axis=0) + u0
+    batch = plant.simulate(u)
+    stepped = np.array([plant.output()] + [plant.step(row) for row in u[:-1]])
+    scale = max(1.0, float(np.abs(batch).max()))
+    np.testing.assert_allclose(stepped, batch, rtol=0, atol=1e-10 * scale)
+
+
+def test_a_rational_plant_steps_in_constant_time_and_memory():
+    # G1 (Wood-Berry, rational with dead times): the 20 000th steps cost what the first do, and
+    # nothing grows with the run (the table sum took twice as long at 20k-40k as at 0-20k).
+    plant = make_plant('g1')
+    u = np.array([0.1, -0.05])
+    for _ in range(200):
+        plant.step(u)
+    began = time.process_time()
+    for _ in range(2000):
+        plant.step(u)
+    early = time.process_time() - began
+    for _ in range(20000):
+        plant.step(u)
+    began = time.process_time()
+    for _ in range(2000):
+        plant.step(u)
+    late = time.process_time() - began
+    assert late < 3.0 * early + 0.05, (early, late)
+    assert plant._increments.size <= 2
+    assert np.allclose(plant.output(), plant.static_gain() @ u, rtol=1e-9)

@@ -796,6 +796,88 @@ def _zoh_increments(u: FloatArray, initial_input: FloatArray) -> FloatArray:
     return np.diff(u, axis=0, prepend=initial_input[None, :])
 
 
+class _RationalRecursion:
+    """
+    The rational elements of a plant with their dead times, stepped exactly at the samples in
+    O(1) per step.
+
+    With the delay-free realisation :math:`(A, B, C, D)`, the dead time
+    :math:`L = (d + f) h` (:math:`d` whole, :math:`0 \\le f < 1`) and a held input, the delayed
+    input over :math:`[t_k, t_{k+1})` is :math:`w[k-d-1]` until :math:`t_k + f h`, then
+    :math:`w[k-d]`.  So
+
+    .. math::
+
+        x[k+1] = \\Phi x[k] + \\Gamma_1 w[k-d-1] + \\Gamma_0 w[k-d], \\qquad
+        y(t_{k+1}) = C x[k+1] + D\\, w[k-d],
+
+    :math:`\\Phi = e^{Ah}`, :math:`\\Gamma_0 = \\int_0^{(1-f)h} e^{As} ds\\, B`,
+    :math:`\\Gamma_1 = e^{A(1-f)h} \\int_0^{fh} e^{As} ds\\, B` (the modified z-transform of
+    a fractional delay) for each element, with :math:`w = u - u_{\\mathrm{init}}` and :math:`w[n < 0] = 0`.  The
+    same numbers as the step-table sum of :class:`LinearTitoPlant` (to round-off: the
+    recursion's error stays at :math:`\\sim\\epsilon` on a stable element, :math:`\\sim k\\epsilon`
+    on an integrator), with the value just before :math:`t_{k+1}` of the feedthrough term as
+    there (:math:`S(0) = 0`).  :math:`\\Phi` and the :math:`\\Gamma` come from the augmented
+    exponential of :meth:`TransferElement._augmented_expm`.
+    """
+
+    def __init__(self, elements: dict, sample_time: float) -> None:
+        """``elements``: {(i, j): rational TransferElement} from input j to output i."""
+        blocks = []
+        for (i, j), element in elements.items():
+            a, _, c, d = element._state_space
+            n = a.shape[0]
+            shift = element.delay / sample_time
+            if abs(shift - round(shift)) <= _WHOLE_SAMPLE_TOL:
+                shift = float(round(shift))
+            lag = int(math.floor(shift))
+            frac = shift - lag
+            if n:
+                rest = element._augmented_expm(np.array((1.0 - frac) * sample_time))
+                first = element._augmented_expm(np.array(frac * sample_time))
+                phi = element._augmented_expm(np.array(sample_time))[:n, :n]
+                gamma0, gamma1 = rest[:n, n], rest[:n, :n] @ first[:n, n]
+            else:
+                phi, gamma0, gamma1 = np.zeros((0, 0)), np.zeros(0), np.zeros(0)
+            blocks.append((i, j, lag, phi, gamma0, gamma1, c.ravel(), float(d)))
+        # All elements as one block-diagonal system: one step is a few small products,
+        # whatever the number of elements.
+        count = len(blocks)
+        order = sum(b[3].shape[0] for b in blocks)
+        self._phi = np.zeros((order, order))
+        self._gamma0 = np.zeros((order, count))
+        self._gamma1 = np.zeros((order, count))
+        self._c = np.zeros((2, order))
+        self._d = np.zeros((2, count))
+        self.inputs = np.array([b[1] for b in blocks], dtype=int)       # j of each element
+        self.lags = np.array([b[2] for b in blocks], dtype=int)
+        start = 0
+        for e, (i, _, _, phi, gamma0, gamma1, c, d) in enumerate(blocks):
+            stop = start + phi.shape[0]
+            self._phi[start:stop, start:stop] = phi
+            self._gamma0[start:stop, e] = gamma0
+            self._gamma1[start:stop, e] = gamma1
+            self._c[i, start:stop] = c
+            self._d[i, e] = d
+            start = stop
+        self.reset()
+
+    def reset(self) -> None:
+        self._x = np.zeros(self._phi.shape[0])
+        self._pending = self._x
+
+    def advance(self, w_now: np.ndarray, w_before: np.ndarray) -> np.ndarray:
+        """The output deviations (2,) at :math:`t_{k+1}`; the new state waits for :meth:`commit`."""
+        # an unstable element overflows: LinearTitoPlant.step refuses the non-finite output
+        with np.errstate(over='ignore', invalid='ignore'):
+            x = self._phi @ self._x + self._gamma1 @ w_before + self._gamma0 @ w_now
+            self._pending = x
+            return self._c @ x + self._d @ w_now
+
+    def commit(self) -> None:
+        self._x = self._pending
+
+
 class LinearTitoPlant:
     """
     A 2x2 plant of :class:`TransferElement`, simulated exactly at the sample instants.
@@ -811,9 +893,12 @@ class LinearTitoPlant:
         \\qquad \\Delta u[n] = u[n] - u[n-1],\\; u[-1] = u_{\\mathrm{init}},
 
     with :math:`y^{\\mathrm{rest}} = G(0)\\,u_{\\mathrm{init}}` (the initial input applied
-    forever in the past).  The tables :math:`S_{ij}(mh - L_{ij})` are computed lazily, 1024
-    samples at a time when the simulation reaches their end, so the plant runs for any number
-    of samples; a step costs four dot products of length :math:`k` (O(k)).
+    forever in the past).  A rational element steps by its exact sampled recursion
+    (:class:`_RationalRecursion`): O(1) time and memory per step, however long the run.  A
+    fractional element has an infinite memory: it sums its table
+    :math:`S_{ij}(mh - L_{ij})` against the whole history, a dot product of length :math:`k`
+    (O(k)); the tables are computed lazily, 1024 samples at a time when the simulation reaches
+    their end, so the plant runs for any number of samples.
 
     Fractional elements are probed at construction on a geometric grid of times from
     :math:`h/2` to :math:`10^6\\max(1, h)` s, so that a Talbot self-check failure (see
@@ -876,6 +961,12 @@ class LinearTitoPlant:
         for i, j in self._active:
             if not self._elements[i][j].is_rational():
                 self._elements[i][j].step_response(probe)
+        rational = {(i, j): self._elements[i][j] for i, j in self._active
+                    if self._elements[i][j].is_rational()}
+        self._summed = [(i, j) for i, j in self._active if (i, j) not in rational]
+        self._recursion = _RationalRecursion(rational, self._sample_time) if rational else None
+        # the deviations w = u - u_init of the last lag + 2 inputs, per input, for the recursion
+        self._lag_span = 2 + (int(self._recursion.lags.max()) if rational else 0)
         # _tables[i][j][m] = S_ij(m h - L_ij) for m < _table_length; capacity may be larger.
         self._tables = [[np.zeros(_TABLE_CHUNK) for _ in range(2)] for _ in range(2)]
         self._table_length = 0
@@ -935,8 +1026,12 @@ class LinearTitoPlant:
         self._u_previous = self._initial_input.copy()
         self._y = self._y_rest.copy()
         # Increments are stored backwards from the end, so the newest-first history that
-        # pairs with S[1..k] is the contiguous tail self._increments[:, -k:].
-        self._increments = np.zeros((2, _TABLE_CHUNK))
+        # pairs with S[1..k] is the contiguous tail self._increments[:, -k:] (for the
+        # fractional elements only: the rational ones keep their state).
+        self._increments = np.zeros((2, _TABLE_CHUNK if self._summed else 1))
+        self._deviations = np.zeros((2, self._lag_span))     # ring: w[k] at index k % span
+        if self._recursion is not None:
+            self._recursion.reset()
 
     def output(self) -> FloatArray:
         """Noise-free :math:`y(t_k)`, shape (2,)."""
@@ -974,23 +1069,37 @@ class LinearTitoPlant:
             raise PlantInputError(f'u = {u.tolist()!r} lies beyond max_abs_input {bound!r}; '
                                   f'the plant stays at step {self._k}')
         k = self._k
-        capacity = self._increments.shape[1]
-        if k >= capacity:
-            grown = np.zeros((2, 2 * capacity))
-            grown[:, capacity:] = self._increments
-            self._increments = grown
-            capacity *= 2
-        self._increments[:, capacity - 1 - k] = u - self._u_previous
-        self._ensure_tables(k + 2)
-        history = self._increments[:, capacity - 1 - k:]  # du[k], du[k-1], ..., du[0]
         y = self._y_rest.copy()
-        for i, j in self._active:
-            y[i] += _single_thread_dot(self._tables[i][j][1:k + 2], history[j])
+        if self._summed:
+            capacity = self._increments.shape[1]
+            if k >= capacity:
+                grown = np.zeros((2, 2 * capacity))
+                grown[:, capacity:] = self._increments
+                self._increments = grown
+                capacity *= 2
+            self._increments[:, capacity - 1 - k] = u - self._u_previous
+            self._ensure_tables(k + 2)
+            history = self._increments[:, capacity - 1 - k:]  # du[k], du[k-1], ..., du[0]
+            for i, j in self._summed:
+                y[i] += _single_thread_dot(self._tables[i][j][1:k + 2], history[j])
+        recursion = self._recursion
+        if recursion is not None:
+            span = self._lag_span
+            ring = self._deviations
+            ring[:, k % span] = u - self._initial_input
+            now = k - recursion.lags
+            # w[n] for n = k - lag and n - 1 (span > lag + 1 keeps both), zero for n < 0
+            w_now = ring[recursion.inputs, now % span] * (now >= 0)
+            w_before = ring[recursion.inputs, (now - 1) % span] * (now >= 1)
+            y += recursion.advance(w_now, w_before)
         if not (math.isfinite(y[0]) and math.isfinite(y[1])):
-            self._increments[:, capacity - 1 - k] = 0.0
+            if self._summed:
+                self._increments[:, self._increments.shape[1] - 1 - k] = 0.0
             raise PlantDivergedError(
                 f'plant output became non-finite at t={(k + 1) * self._sample_time:g} s '
                 f'(step {k + 1}): {dict(zip(self._output_names, y.tolist()))}')
+        if recursion is not None:
+            recursion.commit()
         self._k = k + 1
         self._u_previous = u
         self._y = y
