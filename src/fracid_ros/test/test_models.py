@@ -111,6 +111,13 @@ def test_json_round_trip():
           delay=-1.0), 'delay must be finite and >= 0'),
     (dict(num_coefficients=(1.0,), num_orders=(-1.0,), den_coefficients=(1.0, 1.0), den_orders=(1.0, 0.0)),
      'must be >= 0'),
+    # what a malformed model message carries (a list where a number belongs, text, nesting)
+    (dict(num_coefficients=(1.0,), num_orders=(0.0,), den_coefficients=(1.0, 1.0), den_orders=(1.0, 0.0),
+          delay=[0.5, 1.0]), 'delay must be a number of seconds'),
+    (dict(num_coefficients='abc', num_orders=(0.0,), den_coefficients=(1.0, 1.0), den_orders=(1.0, 0.0)),
+     'must be a sequence of numbers'),
+    (dict(num_coefficients=[[1.0, 2.0]], num_orders=(0.0,), den_coefficients=(1.0, 1.0), den_orders=(1.0, 0.0)),
+     'must be a sequence of numbers'),
 ])
 def test_invalid_models_are_rejected_with_the_reason(kwargs, match):
     with pytest.raises(InvalidModelError, match=match):

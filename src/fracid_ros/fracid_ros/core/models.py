@@ -105,7 +105,10 @@ class FractionalModel:
                 f'denominator order {self.den_orders[0]}')
         if self.den_coefficients[0] == 0:
             raise InvalidModelError('the leading denominator coefficient must not be zero')
-        delay = float(self.delay)
+        try:
+            delay = float(self.delay)
+        except (TypeError, ValueError):
+            raise InvalidModelError(f'delay must be a number of seconds; got {self.delay!r}') from None
         if not math.isfinite(delay) or delay < 0:
             raise InvalidModelError(f'delay must be finite and >= 0; got {self.delay!r}')
         object.__setattr__(self, 'delay', delay)
