@@ -275,21 +275,23 @@ def test_the_tuner_survives_malformed_models_and_then_designs(ros_context, names
             time.sleep(0.02)
         _fuzz_states_and_commands(fuzzer, rng, MESSAGES // 2)
         _assert_survived(spinner, fuzzer, wait)
-        results = fuzzer.count('tuning_result')
+        taken = tuner._model_count
         fuzzer.model_pub.publish(valid)
-        assert wait(lambda: tuner._models is not None, 10.0)
-        time.sleep(0.5)
+        assert wait(lambda: tuner._model_count > taken, 10.0), 'the valid model was not taken'
         answer = None
         deadline = time.monotonic() + 120.0
         while time.monotonic() < deadline:          # a design from the fuzz may still be running
             future = fuzzer.clients_['tune'].call_async(Trigger.Request())
             assert wait(future.done, 10.0)
             answer = future.result()
-            if answer.success:
+            if answer.success:      # a design of the fuzz's may have ended just before: later ones count
+                results = fuzzer.count('tuning_result')
                 break
             time.sleep(0.5)
         assert answer is not None and answer.success, answer
-        assert wait(lambda: fuzzer.count('tuning_result') > results, 120.0), 'no tuning_result'
+        assert wait(lambda: fuzzer.count('tuning_result') > results and not tuner._busy, 120.0), \
+            'no tuning_result'
+        time.sleep(0.2)     # ours is the last one
         result = json.loads(fuzzer.since('tuning_result', results)[-1].data)
         assert result['ok'] and max(result['new']['robustness']['ms']) <= 1.6 + 1e-9, result.get('reasons')
         assert not spinner.errors, spinner.errors[:5]

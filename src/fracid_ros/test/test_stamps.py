@@ -32,6 +32,27 @@ def test_the_timeline_tells_a_stray_stamp_from_a_restart_one_stamp_late():
     assert timeline.see(2.25 + 24.0 + 26.0) == 'held'
 
 
+def test_a_restart_is_found_whatever_the_new_stream_s_period_and_a_bad_pair_locks_nothing_out():
+    # another sample time after the restart (2 s after 0.01 s: 200 old periods)
+    timeline = StampTimeline()
+    assert {timeline.see(0.01 * k) for k in range(50)} == {'next'}
+    assert timeline.see(0.0) == 'held'
+    assert timeline.see(2.0) == 'held' and timeline.resolved == ('stray', 0.0)      # undecided
+    assert timeline.see(4.0) == 'next' and timeline.resolved == ('restart', 2.0)    # even steps
+    assert [timeline.see(4.0 + 2.0 * k) for k in range(1, 4)] == ['next'] * 3
+    # a restart pair 1 ns apart (garbage stamps) makes a period of 1 ns; the next real stream,
+    # far from it, still starts afresh (found by the node fuzz test: the recorder took no
+    # sample again)
+    timeline = StampTimeline()
+    assert {timeline.see(0.25 * k) for k in range(1, 20)} == {'next'}
+    assert timeline.see(0.0) == 'held'
+    assert timeline.see(1e-9) == 'next' and timeline.resolved == ('restart', 0.0)
+    assert timeline.period == 1e-9
+    assert timeline.see(1e5) == 'held'
+    assert timeline.see(1e5 + 0.25) == 'next' and timeline.resolved == ('restart', 1e5)
+    assert [timeline.see(1e5 + 0.25 * k) for k in range(2, 6)] == ['next'] * 4
+
+
 def test_a_gap_is_filled_with_the_input_held_and_the_outputs_linear():
     t, u, y = stream(40)
     keep = np.ones(40, dtype=bool)

@@ -60,7 +60,9 @@ class StampTimeline:
     * ``'held'``: the stamp leaves the stream (earlier than the last, or far later); the next
       stamp decides, and :attr:`resolved` then tells what the held one was:
       ``'stray'`` (the next continues the old stream: the held sample is to be dropped) or
-      ``'restart'`` (the next continues from the held one: a new stream began there);
+      ``'restart'`` (the next continues from the held one, within :data:`JUMP_STEPS` periods
+      or nearer to it than the old stream is, or three held stamps in a row step evenly: a new
+      stream began there);
       :meth:`see` returns the verdict on the new stamp itself (``'next'`` in both cases, or
       ``'held'`` again when it leaves both).
     """
@@ -72,6 +74,7 @@ class StampTimeline:
         self._steps: deque = deque(maxlen=history)
         self._period: float | None = None     # the median, taken again every few steps
         self._since = 0
+        self._held_before: float | None = None    # the held stamp the current held one replaced
 
     @property
     def period(self) -> float | None:
@@ -97,6 +100,7 @@ class StampTimeline:
         self.last = None
         self.held = None
         self.resolved = None
+        self._held_before = None
         self._steps.clear()
         self._period = None
 
@@ -109,9 +113,16 @@ class StampTimeline:
             return NEXT
         if self.held is not None:
             held, self.held = self.held, None
+            before, self._held_before = self._held_before, None
             if self._continues(self.last, t):
                 self.resolved = (STRAY, held)
-            elif self._continues(held, t):
+            elif (self._continues(held, t) or held < t < held + abs(held - self.last)
+                  or (before is not None and held > before
+                      and abs((t - held) - (held - before)) <= 0.01 * (held - before))):
+                # Also a restart when the next stamp is nearer the held one than the old stream
+                # is, or when three held stamps in a row step evenly: the old period does not
+                # bound a new stream's (another sample time), and a period learnt from a bad
+                # pair of stamps (0, then 1 ns) must not lock out every later stream.
                 # from the held stamp on: a new stream (its own period starts afresh)
                 self.resolved = (RESTART, held)
                 self._steps.clear()
@@ -122,6 +133,7 @@ class StampTimeline:
             else:
                 self.resolved = (STRAY, held)
                 self.held = t
+                self._held_before = held
                 return HELD
         if t == self.last:
             return REPEAT
