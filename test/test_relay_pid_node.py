@@ -673,6 +673,53 @@ def test_an_implausible_state_during_an_experiment_aborts_it_and_is_dropped(
                                rtol=0, atol=1e-9)
 
 
+def test_a_stray_stamp_during_an_experiment_costs_only_that_message(ros_context, namespace, spin, wait, call):
+    # Stamps far ahead, back, and at the limit of the stamp, each followed by the stream's own
+    # next state: held, then dropped as strays, unanswered; the experiment runs on exactly as
+    # without them (before, the first one reset the controller and aborted the experiment).
+    node, plant = make_graph(ros_context, namespace, **FAST)
+    with spin(ros_context, [node, plant]):
+        assert wait(plant.connected)
+        run_until(plant, wait, 20.0)
+        assert trigger(call, plant.start_client).success
+        for hold, stray in ((22.0, 1e9), (24.0, 3.0), (26.0, 2.0 ** 31 - 1)):
+            run_until(plant, wait, hold)
+            with plant.lock:
+                plant.inject = [state_message(stray, [0.0, 0.0])]
+        run_until(plant, wait, 30.0)
+        rec = plant.record()
+        running = node.controller.experiment_running
+    assert running and plant.status('aborted') is None, plant.statuses
+    assert len(rec) == plant.published == 120 and plant.extra_commands == []
+    cfg = {**config_values('g1.yaml'), **FAST}
+    np.testing.assert_allclose(rec, library_record('g1', cfg, 30.0, 20.0), rtol=0, atol=1e-9)
+
+
+def test_a_restarted_source_resets_the_controller_and_ends_the_experiment_with_the_reason(
+        ros_context, namespace, spin, wait, call):
+    # The plant starts again from t = 0 (a restarted simulator): its first state is held and
+    # not answered; the plant publishes it again (as trms_sim's lockstep does when no command
+    # comes), which makes it the new stream: the controller starts afresh there.
+    node, plant = make_graph(ros_context, namespace, **FAST)
+    with spin(ros_context, [node, plant]):
+        assert wait(plant.connected)
+        run_until(plant, wait, 20.0)
+        assert trigger(call, plant.start_client).success
+        run_until(plant, wait, 25.0)
+        with plant.lock:
+            plant.plant.reset()
+            plant.samples.clear()
+        run_until(plant, wait, 5.0)
+        rec = plant.record()
+        aborted = plant.status('aborted')
+    assert aborted is not None, plant.statuses
+    assert aborted[1]['reason'] == 'the state stamps began again (t = 0.0 s after 24.75 s)', aborted
+    # after the restart: the same as a fresh controller from t = 0
+    assert len(rec) == 20 and plant.extra_commands == []
+    np.testing.assert_allclose(rec, library_record('g1', {**config_values('g1.yaml'), **FAST}, 5.0, None),
+                               rtol=0, atol=1e-9)
+
+
 def test_main_runs_until_sigint_and_reports_bad_settings(ros_context):
     env = {**os.environ, 'ROS_DOMAIN_ID': str(ros_context.get_domain_id())}
     code = 'import sys; from relay_pid.relay_pid_node import main; sys.exit(main())'

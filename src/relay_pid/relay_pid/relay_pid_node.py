@@ -73,6 +73,9 @@ __all__ = ['PARAMETERS', 'RelayPidNode', 'controller_from_parameters', 'default_
            'main', 'max_abs_outputs']
 
 LOOPS = ('loop1', 'loop2')
+#: A state stamped more than this many sample times after the last, or not after it, leaves the
+#: stream: held until the next state tells a stray sample from a restarted source.
+STAMP_JUMP_STEPS = 100
 SETPOINT_KINDS = ('constant', 'step', 'mixed_sinusoid')
 SETTLE_MODES = ('steady', 'error')
 STATUS_NAME = 'relay_experiment'
@@ -408,6 +411,7 @@ class RelayPidNode(Node):
         self._watchdog_tripped = False
         self._steady = deque()        # (t, e_loop1, e_loop2) over the last settle.time
         self._last_y = None
+        self._held_stamp = None       # a state's stamp that left the stream, until the next one
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                               history=HistoryPolicy.KEEP_LAST)
@@ -535,9 +539,28 @@ class RelayPidNode(Node):
                                               throttle_duration_sec=2.0)
                 return
             last = c.last_time
-            if last is not None and t < last:
-                self._restart(t, last, msg.header.stamp)
-                last = None
+            if last is not None and t == last:
+                # the sample again (re-published, or a copy): it was answered once
+                self.get_logger().warning(f'a state repeated the stamp t = {t!r} s: dropped',
+                                          throttle_duration_sec=2.0)
+                return
+            if last is not None and not last < t <= last + STAMP_JUMP_STEPS * c.dt:
+                held = self._held_stamp
+                if held is not None and held <= t <= held + STAMP_JUMP_STEPS * c.dt:
+                    # The stamps go on from the held one, or the source published it again
+                    # (a lockstep simulator waits for its command and re-publishes it): a new
+                    # stream, as from a restarted simulator.
+                    self._held_stamp = None
+                    self._restart(t, last, msg.header.stamp)
+                    last = None
+                else:
+                    self._hold(t, last)
+                    return
+            elif last is not None and self._held_stamp is not None:
+                self.get_logger().warning(
+                    f'the state stamped t = {self._held_stamp!r} s was a stray sample (the stamps '
+                    f'went on from t = {last!r} s): dropped', throttle_duration_sec=2.0)
+                self._held_stamp = None
             self._last_state_at = self._steady_clock.now()
             if self._watchdog_tripped:
                 self._watchdog_tripped = False
@@ -568,12 +591,28 @@ class RelayPidNode(Node):
                 self.get_logger().info(f'relay experiment running: t0 = {c.t0!r} s')
                 self._publish_status(msg.header.stamp)
 
+    def _hold(self, t, last):
+        """
+        A state that leaves the stream (stamped before the last, or far after it): not given to
+        the controller, and not answered (a command for it would be taken by a lockstep
+        simulator as the command of its own sample).  The next state decides: it goes on from
+        the last (this one was a stray sample, dropped: an experiment goes on) or from this one,
+        or repeats it (a restarted source; a lockstep simulator re-publishes a sample that got
+        no command): the controller starts afresh there.
+        """
+        self._held_stamp = t
+        self.get_logger().warning(
+            f'a state stamped t = {t!r} s leaves the stream (the last was t = {last!r} s, '
+            f'sample time {self._controller.dt!r} s): held until the next state tells a stray '
+            'sample from a restart', throttle_duration_sec=2.0)
+
     def _restart(self, t, last, stamp):
-        """Start the controller afresh: the state clock went back (a restarted simulator)."""
-        self.get_logger().warning(f'state time went back from {last!r} s to {t!r} s: '
+        """Start the controller afresh: the state stamps began again (a restarted simulator)."""
+        self.get_logger().warning(f'the state stamps began again (t = {t!r} s after {last!r} s): '
                                   'controller reset')
+        self._held_stamp = None
         if self._controller.experiment_running or self._start_pending:
-            self._abort(f'state time went back from {last!r} s to {t!r} s', stamp)
+            self._abort(f'the state stamps began again (t = {t!r} s after {last!r} s)', stamp)
         self._controller.reset()
         self._steady.clear()
 
