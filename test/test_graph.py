@@ -472,3 +472,78 @@ def test_the_nodes_as_separate_processes_identify_g1(
     assert codes == dict.fromkeys(commands, 0), log_tail()
     (bag,) = list(bags.iterdir())
     assert bag_io.read_record(bag).t0 == float(running['t0'])
+
+
+def test_a_simulator_killed_mid_experiment_aborts_it_and_a_restarted_one_runs_the_next(
+        ros_context, namespace, wait, call, spin, tmp_path):
+    # relay_pid, the recorder and the identifier in this process; the simulator a process,
+    # killed (SIGKILL) 30 s into the relay, then started again.  What must hold: relay_pid's
+    # watchdog aborts the experiment with the reason, the recorder closes a readable bag of
+    # what it got and publishes no dataset; the new simulator's stamps start again from 0,
+    # which relay_pid and the recorder take as a new stream, and a second experiment gives G1.
+    env = workspace_environment()
+    env.update(ROS_DOMAIN_ID=str(ros_context.get_domain_id()), PYTHONUNBUFFERED='1',
+               ROS_LOG_DIR=str(tmp_path / 'ros_log'))
+    bags = tmp_path / 'bags'
+    params = ['--ros-args', '--params-file']
+    pid = RelayPidNode(context=ros_context, namespace=namespace, cli_args=params + [str(PID_CONFIG)])
+    recorder = RecorderNode(context=ros_context, namespace=namespace,
+                            cli_args=params + [str(RECORDER_CONFIG)], parameter_overrides=[
+                                Parameter('samples', value=SAMPLES),
+                                Parameter('bag_directory', value=str(bags))])
+    identifier = IdentifierNode(context=ros_context, namespace=namespace,
+                                cli_args=params + [str(IDENTIFIER_CONFIG)],
+                                parameter_overrides=[Parameter('structure', value='fo1')])
+    probe = Probe(ros_context, namespace, clock=True)
+    command = [executable('trms_sim', 'trms_sim'), '--ros-args', '-r', f'__ns:={namespace}',
+               '--params-file', str(SIM_CONFIG), '-p', 'lockstep_subscribers:=2']
+    sims = []
+
+    def start_sim():
+        log = open(tmp_path / f'sim_{len(sims)}.log', 'w')
+        sims.append((subprocess.Popen(command, env=env, cwd=tmp_path, stdout=log,
+                                      stderr=subprocess.STDOUT), log))
+
+    def sim_logs():
+        return '\n'.join((tmp_path / f'sim_{i}.log').read_text()[-1500:] for i in range(len(sims)))
+    try:
+        with spin(ros_context, [pid, recorder, identifier, probe]):
+            start_sim()
+            assert wait(lambda: probe.sim_time >= START_AT, 60.0, 0.005), (probe.sim_time, sim_logs())
+            assert call(probe.start_client, Trigger.Request()).success
+            assert wait(lambda: probe.status('experiment_status', 'running') is not None, 10.0)
+            t0 = float(probe.status('experiment_status', 'running')['t0'])
+            assert wait(lambda: probe.sim_time >= t0 + 30.0, 30.0, 0.005), probe.sim_time
+            sims[0][0].kill()
+            sims[0][0].wait(timeout=10.0)
+            assert wait(lambda: probe.status('experiment_status', 'aborted') is not None, 10.0), \
+                probe.states('experiment_status')
+            reason = probe.status('experiment_status', 'aborted')['reason']
+            assert reason.startswith('watchdog: no valid state for'), reason
+            assert wait(lambda: not recorder.recording, 10.0)
+            assert not probe.messages('dataset')
+            (first_bag,) = [p for p in bags.iterdir() if p.is_dir()]
+            record = bag_io.read_record(first_bag)
+            assert record.t0 == t0 and record.t[-1] >= t0 + 29.0, (record.t0, record.t[-1])
+
+            start_sim()
+            assert wait(lambda: probe.sim_time < t0, 30.0, 0.005), (probe.sim_time, sim_logs())
+            assert wait(lambda: probe.sim_time >= START_AT, 60.0, 0.005), (probe.sim_time, sim_logs())
+            answer = call(probe.start_client, Trigger.Request())
+            assert answer.success, answer.message
+            assert wait(lambda: probe.first('model'), MODEL_TIMEOUT), (
+                probe.states('identification_status')[-1:], len(probe.messages('dataset')), sim_logs())
+            (model,) = probe.messages('model')
+    finally:
+        for proc, log in sims:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+            wait_or_kill(proc, 15.0)
+            log.close()
+    values = values_of(model)
+    assert values['samples'] == SAMPLES
+    (dataset,) = probe.messages('dataset')
+    data = dataset_array(dataset)
+    assert data[0, 0] >= 0.0 and data[0, -1] < t0 + 200.0        # all from the new stream
+    errors = assert_within_bound(models_of(values))
+    print('\nafter the restart, e_f (%): ' + ', '.join(f'{g} {e:.3f}' for g, e in errors.items()))
