@@ -547,3 +547,94 @@ def test_a_simulator_killed_mid_experiment_aborts_it_and_a_restarted_one_runs_th
     assert data[0, 0] >= 0.0 and data[0, -1] < t0 + 200.0        # all from the new stream
     errors = assert_within_bound(models_of(values))
     print('\nafter the restart, e_f (%): ' + ', '.join(f'{g} {e:.3f}' for g, e in errors.items()))
+
+
+def test_relay_pid_killed_mid_experiment_holds_the_lockstep_and_a_restarted_one_runs_the_next(
+        ros_context, namespace, wait, call, spin, tmp_path):
+    # relay_pid a process, killed (SIGKILL) 30 s into the relay; the simulator (lockstep), the
+    # recorder and the identifier here.  What must hold: the lockstep plant does not run on
+    # without its controller; the recorder keeps recording nothing new until the new relay_pid
+    # says 'idle', then closes a readable bag and publishes no dataset; the lockstep goes on with
+    # the new relay_pid, and a second experiment gives G1.
+    env = workspace_environment()
+    env.update(ROS_DOMAIN_ID=str(ros_context.get_domain_id()), PYTHONUNBUFFERED='1',
+               ROS_LOG_DIR=str(tmp_path / 'ros_log'))
+    bags = tmp_path / 'bags'
+    params = ['--ros-args', '--params-file']
+    recorder = RecorderNode(context=ros_context, namespace=namespace,
+                            cli_args=params + [str(RECORDER_CONFIG)], parameter_overrides=[
+                                Parameter('samples', value=SAMPLES),
+                                Parameter('bag_directory', value=str(bags))])
+    identifier = IdentifierNode(context=ros_context, namespace=namespace,
+                                cli_args=params + [str(IDENTIFIER_CONFIG)],
+                                parameter_overrides=[Parameter('structure', value='fo1')])
+    probe = Probe(ros_context, namespace, clock=True)
+    command = [executable('relay_pid', 'relay_pid'), '--ros-args', '-r', f'__ns:={namespace}',
+               '--params-file', str(PID_CONFIG)]
+    controllers = []
+
+    def start_relay_pid():
+        log = open(tmp_path / f'relay_pid_{len(controllers)}.log', 'w')
+        controllers.append((subprocess.Popen(command, env=env, cwd=tmp_path, stdout=log,
+                                             stderr=subprocess.STDOUT), log))
+
+    def logs():
+        return '\n'.join((tmp_path / f'relay_pid_{i}.log').read_text()[-1500:]
+                         for i in range(len(controllers)))
+
+    def start_experiment(deadline):
+        # the loops settle again after the first experiment's relay: "not settled" is retried
+        while True:
+            answer = call(probe.start_client, Trigger.Request())
+            if answer.success or 'settled' not in answer.message or time.monotonic() > deadline:
+                return answer
+            time.sleep(0.5)
+    try:
+        start_relay_pid()
+        assert wait(lambda: recorder.count_publishers('command') >= 1
+                    and probe.count_publishers('experiment_status') >= 1, 30.0), logs()
+        time.sleep(DISCOVERY_SLACK)
+        sim = TrmsSimNode(context=ros_context, namespace=namespace,
+                          cli_args=params + [str(SIM_CONFIG)],
+                          parameter_overrides=[Parameter('lockstep_subscribers', value=2)])
+        with spin(ros_context, [sim, recorder, identifier, probe]):
+            assert wait(lambda: sim.sim_time >= START_AT, 60.0, 0.005), (sim.sim_time, logs())
+            assert start_experiment(time.monotonic() + 30.0).success
+            assert wait(lambda: probe.status('experiment_status', 'running') is not None, 10.0)
+            t0 = float(probe.status('experiment_status', 'running')['t0'])
+            assert wait(lambda: sim.sim_time >= t0 + 30.0, 30.0, 0.005), sim.sim_time
+            controllers[0][0].kill()
+            controllers[0][0].wait(timeout=10.0)
+            frozen = sim.sim_time
+            time.sleep(3.0)
+            assert sim.sim_time == frozen       # lockstep: no step without a command
+            assert recorder.recording and not probe.messages('dataset')
+
+            start_relay_pid()
+            assert wait(lambda: not recorder.recording, 30.0), logs()
+            assert wait(lambda: sim.sim_time > frozen + 10.0, 30.0, 0.005), (sim.sim_time, logs())
+            assert not probe.messages('dataset')
+            (first_bag,) = [p for p in bags.iterdir() if p.is_dir()]
+            record = bag_io.read_record(first_bag)
+            assert record.t0 == t0 and record.t[-1] >= t0 + 29.0, (record.t0, record.t[-1])
+            # The next experiment once the recorder's pre-window (300 s) starts at rest again.
+            # Started as soon as relay_pid calls the loops settled, its record starts in the
+            # first relay's aftermath: the identifier said "not ok" (g21 uncertain by 13 %), and
+            # the model was 6-17 % off (e_f).
+            assert wait(lambda: sim.sim_time > frozen + PRE_WINDOW + 50.0, 60.0, 0.005), sim.sim_time
+            answer = start_experiment(time.monotonic() + 60.0)
+            assert answer.success, answer.message
+            assert wait(lambda: probe.first('model'), MODEL_TIMEOUT), (
+                probe.states('identification_status')[-1:], len(probe.messages('dataset')), logs())
+            (model,) = probe.messages('model')
+    finally:
+        for proc, log in controllers:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+            wait_or_kill(proc, 15.0)
+            log.close()
+    values = values_of(model)
+    assert values['ok'], values['reasons']
+    assert values['samples'] == SAMPLES
+    errors = assert_within_bound(models_of(values))
+    print('\nafter the new relay_pid, e_f (%): ' + ', '.join(f'{g} {e:.3f}' for g, e in errors.items()))
