@@ -32,6 +32,7 @@ import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray
 from fracid_ros import bag_io
+from fracid_ros.messages import dataset_message
 from fracid_ros.core.identification import ELEMENTS
 from fracid_ros.core.identification import identify
 from fracid_ros.core.metrics import frequency_error
@@ -638,3 +639,70 @@ def test_relay_pid_killed_mid_experiment_holds_the_lockstep_and_a_restarted_one_
     assert values['samples'] == SAMPLES
     errors = assert_within_bound(models_of(values))
     print('\nafter the new relay_pid, e_f (%): ' + ', '.join(f'{g} {e:.3f}' for g, e in errors.items()))
+
+
+def _children(pid):
+    """The pids whose parent is ``pid`` (from /proc)."""
+    out = []
+    for entry in pathlib.Path('/proc').iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / 'stat').read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(')', 1)[1].split()[1]) == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def test_an_identifier_killed_mid_fit_leaves_no_fit_running_and_a_restarted_one_fits_the_dataset(
+        ros_context, namespace, wait, spin, tmp_path):
+    # The identifier a process, the G1 dataset latched on its topic; killed (SIGKILL) while its
+    # fit runs in its child: the child ends with it.  A new identifier gets the latched dataset
+    # and publishes the model.
+    env = workspace_environment()
+    env.update(ROS_DOMAIN_ID=str(ros_context.get_domain_id()), PYTHONUNBUFFERED='1',
+               ROS_LOG_DIR=str(tmp_path / 'ros_log'))
+    publisher = Node('recorder', context=ros_context, namespace=namespace)
+    dataset_pub = publisher.create_publisher(Float64MultiArray, 'dataset', QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    record = bag_io.read_record(ROOT / 'bags' / 'sample_g1_20261213_103006')
+    probe = Probe(ros_context, namespace)
+    command = [executable('fracid_ros', 'identifier'), '--ros-args', '-r', f'__ns:={namespace}',
+               '--params-file', str(IDENTIFIER_CONFIG), '-p', 'structure:=fo2']
+    procs = []
+
+    def start():
+        log = open(tmp_path / f'identifier_{len(procs)}.log', 'w')
+        procs.append((subprocess.Popen(command, env=env, cwd=tmp_path, stdout=log,
+                                       stderr=subprocess.STDOUT), log))
+        return procs[-1][0]
+
+    def logs():
+        return '\n'.join((tmp_path / f'identifier_{i}.log').read_text()[-1500:] for i in range(len(procs)))
+    try:
+        with spin(ros_context, [publisher, probe]):
+            dataset_pub.publish(dataset_message(record))
+            first = start()
+            assert wait(lambda: probe.status('identification_status', 'running') is not None, 60.0), logs()
+            assert wait(lambda: _children(first.pid), 10.0), logs()
+            children = _children(first.pid)
+            time.sleep(0.5)
+            first.kill()
+            first.wait(timeout=10.0)
+            assert wait(lambda: not any(pathlib.Path(f'/proc/{c}').exists() for c in children), 10.0), \
+                f'the fit {children} outlived its identifier'
+            assert not probe.messages('model')
+            start()
+            assert wait(lambda: probe.first('model'), PROCESS_MODEL_TIMEOUT), logs()
+    finally:
+        for proc, log in procs:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+            wait_or_kill(proc, 15.0)
+            log.close()
+    (model,) = probe.messages('model')
+    values = values_of(model)
+    assert values['ok'] and values['structure'] == 'fo2', values['reasons']
+    errors = assert_within_bound(models_of(values))
+    print('\nafter the new identifier, e_f (%): ' + ', '.join(f'{g} {e:.3f}' for g, e in errors.items()))
