@@ -720,6 +720,32 @@ def test_a_restarted_source_resets_the_controller_and_ends_the_experiment_with_t
                                rtol=0, atol=1e-9)
 
 
+def test_a_gap_in_the_stamps_does_not_reset_the_loops_nor_end_the_experiment(ros_context, namespace, spin, wait, call):
+    # 40 s without states (a source that paused), then the stream goes on: the first state after
+    # the gap is held, the next confirms the stream; the experiment runs on.
+    node = RelayPidNode(context=ros_context, namespace=namespace,
+                        cli_args=['--ros-args', '--params-file', str(CONFIG / 'g1.yaml')],
+                        parameter_overrides=[Parameter(k, value=v) for k, v in FAST.items()])
+    source = Node('source', context=ros_context, namespace=namespace)
+    state_pub = source.create_publisher(JointState, 'state', RELIABLE)
+    commands = []
+    source.create_subscription(Float64MultiArray, 'command', lambda m: commands.append(list(m.data)), RELIABLE)
+    starter = source.create_client(Trigger, 'start_experiment')
+    stamps = [0.25 * k for k in range(100)] + [65.0 + 0.25 * k for k in range(20)]
+    with spin(ros_context, [node, source]):
+        assert wait(lambda: state_pub.get_subscription_count() >= 1 and len(commands) == 0)
+        for i, t in enumerate(stamps):
+            if t == 20.0:
+                assert trigger(call, starter).success
+            state_pub.publish(state_message(t, [0.0, 0.0]))
+            assert wait(lambda: len(commands) >= i + (0 if t >= 65.0 else 1), 5.0), (t, len(commands))
+            time.sleep(0.002)
+        assert wait(lambda: len(commands) == len(stamps) - 1, 5.0), len(commands)
+        running = node.controller.experiment_running
+        status = node.status
+    assert running and status == 'running', status      # the held 65.0 s is the only one unanswered
+
+
 def test_main_runs_until_sigint_and_reports_bad_settings(ros_context):
     env = {**os.environ, 'ROS_DOMAIN_ID': str(ros_context.get_domain_id())}
     code = 'import sys; from relay_pid.relay_pid_node import main; sys.exit(main())'

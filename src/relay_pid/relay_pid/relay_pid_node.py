@@ -548,11 +548,15 @@ class RelayPidNode(Node):
                 held = self._held_stamp
                 if held is not None and held <= t <= held + STAMP_JUMP_STEPS * c.dt:
                     # The stamps go on from the held one, or the source published it again
-                    # (a lockstep simulator waits for its command and re-publishes it): a new
-                    # stream, as from a restarted simulator.
+                    # (a lockstep simulator waits for its command and re-publishes it).
                     self._held_stamp = None
-                    self._restart(t, last, msg.header.stamp)
-                    last = None
+                    if held < last:         # they began again: a restarted source
+                        self._restart(t, last, msg.header.stamp)
+                        last = None
+                    else:                   # they went on after a gap: the loops go on
+                        self.get_logger().warning(
+                            f'the state stamps went on at t = {held!r} s after a gap from t = '
+                            f'{last!r} s', throttle_duration_sec=2.0)
                 else:
                     self._hold(t, last)
                     return
@@ -597,8 +601,10 @@ class RelayPidNode(Node):
         the controller, and not answered (a command for it would be taken by a lockstep
         simulator as the command of its own sample).  The next state decides: it goes on from
         the last (this one was a stray sample, dropped: an experiment goes on) or from this one,
-        or repeats it (a restarted source; a lockstep simulator re-publishes a sample that got
-        no command): the controller starts afresh there.
+        or repeats it (a lockstep simulator re-publishes a sample that got no command).  Then,
+        if this one was earlier than the last, the source restarted: the controller starts
+        afresh; if later, the stream went on after a gap: the loops go on (the PIDs step by
+        the sample time, so a gap does not kick them).
         """
         self._held_stamp = t
         self.get_logger().warning(
