@@ -475,6 +475,49 @@ def test_the_nodes_as_separate_processes_identify_g1(
     assert bag_io.read_record(bag).t0 == float(running['t0'])
 
 
+class Restartable:
+    """
+    One executable a test starts, kills and starts again, each run with its own log.
+
+    ``with Restartable(...) as runs:``; on leaving, a run still alive gets SIGINT and, if it
+    does not end, its stacks and SIGKILL (:func:`processes.wait_or_kill`).
+    """
+
+    def __init__(self, ros_context, tmp_path, package, name, *args):
+        self.env = workspace_environment()
+        self.env.update(ROS_DOMAIN_ID=str(ros_context.get_domain_id()), PYTHONUNBUFFERED='1',
+                        ROS_LOG_DIR=str(tmp_path / 'ros_log'))
+        self.command = [executable(package, name), *args]
+        self.tmp_path, self.name = tmp_path, name
+        self.runs = []
+
+    def start(self):
+        log = open(self.tmp_path / f'{self.name}_{len(self.runs)}.log', 'w')
+        proc = subprocess.Popen(self.command, env=self.env, cwd=self.tmp_path, stdout=log,
+                                stderr=subprocess.STDOUT)
+        self.runs.append((proc, log))
+        return proc
+
+    def kill(self, index=-1):
+        proc = self.runs[index][0]
+        proc.kill()
+        proc.wait(timeout=10.0)
+
+    def logs(self):
+        return '\n'.join((self.tmp_path / f'{self.name}_{i}.log').read_text()[-1500:]
+                         for i in range(len(self.runs)))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        for proc, log in self.runs:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+            wait_or_kill(proc, 15.0)
+            log.close()
+
+
 def test_a_simulator_killed_mid_experiment_aborts_it_and_a_restarted_one_runs_the_next(
         ros_context, namespace, wait, call, spin, tmp_path):
     # relay_pid, the recorder and the identifier in this process; the simulator a process,
@@ -482,9 +525,6 @@ def test_a_simulator_killed_mid_experiment_aborts_it_and_a_restarted_one_runs_th
     # watchdog aborts the experiment with the reason, the recorder closes a readable bag of
     # what it got and publishes no dataset; the new simulator's stamps start again from 0,
     # which relay_pid and the recorder take as a new stream, and a second experiment gives G1.
-    env = workspace_environment()
-    env.update(ROS_DOMAIN_ID=str(ros_context.get_domain_id()), PYTHONUNBUFFERED='1',
-               ROS_LOG_DIR=str(tmp_path / 'ros_log'))
     bags = tmp_path / 'bags'
     params = ['--ros-args', '--params-file']
     pid = RelayPidNode(context=ros_context, namespace=namespace, cli_args=params + [str(PID_CONFIG)])
@@ -496,51 +536,35 @@ def test_a_simulator_killed_mid_experiment_aborts_it_and_a_restarted_one_runs_th
                                 cli_args=params + [str(IDENTIFIER_CONFIG)],
                                 parameter_overrides=[Parameter('structure', value='fo1')])
     probe = Probe(ros_context, namespace, clock=True)
-    command = [executable('trms_sim', 'trms_sim'), '--ros-args', '-r', f'__ns:={namespace}',
-               '--params-file', str(SIM_CONFIG), '-p', 'lockstep_subscribers:=2']
-    sims = []
+    with Restartable(ros_context, tmp_path, 'trms_sim', 'trms_sim', '--ros-args', '-r',
+                     f'__ns:={namespace}', '--params-file', str(SIM_CONFIG),
+                     '-p', 'lockstep_subscribers:=2') as sim, \
+            spin(ros_context, [pid, recorder, identifier, probe]):
+        sim.start()
+        assert wait(lambda: probe.sim_time >= START_AT, 60.0, 0.005), (probe.sim_time, sim.logs())
+        assert call(probe.start_client, Trigger.Request()).success
+        assert wait(lambda: probe.status('experiment_status', 'running') is not None, 10.0)
+        t0 = float(probe.status('experiment_status', 'running')['t0'])
+        assert wait(lambda: probe.sim_time >= t0 + 30.0, 30.0, 0.005), probe.sim_time
+        sim.kill()
+        assert wait(lambda: probe.status('experiment_status', 'aborted') is not None, 10.0), \
+            probe.states('experiment_status')
+        reason = probe.status('experiment_status', 'aborted')['reason']
+        assert reason.startswith('watchdog: no valid state for'), reason
+        assert wait(lambda: not recorder.recording, 10.0)
+        assert not probe.messages('dataset')
+        (first_bag,) = [p for p in bags.iterdir() if p.is_dir()]
+        record = bag_io.read_record(first_bag)
+        assert record.t0 == t0 and record.t[-1] >= t0 + 29.0, (record.t0, record.t[-1])
 
-    def start_sim():
-        log = open(tmp_path / f'sim_{len(sims)}.log', 'w')
-        sims.append((subprocess.Popen(command, env=env, cwd=tmp_path, stdout=log,
-                                      stderr=subprocess.STDOUT), log))
-
-    def sim_logs():
-        return '\n'.join((tmp_path / f'sim_{i}.log').read_text()[-1500:] for i in range(len(sims)))
-    try:
-        with spin(ros_context, [pid, recorder, identifier, probe]):
-            start_sim()
-            assert wait(lambda: probe.sim_time >= START_AT, 60.0, 0.005), (probe.sim_time, sim_logs())
-            assert call(probe.start_client, Trigger.Request()).success
-            assert wait(lambda: probe.status('experiment_status', 'running') is not None, 10.0)
-            t0 = float(probe.status('experiment_status', 'running')['t0'])
-            assert wait(lambda: probe.sim_time >= t0 + 30.0, 30.0, 0.005), probe.sim_time
-            sims[0][0].kill()
-            sims[0][0].wait(timeout=10.0)
-            assert wait(lambda: probe.status('experiment_status', 'aborted') is not None, 10.0), \
-                probe.states('experiment_status')
-            reason = probe.status('experiment_status', 'aborted')['reason']
-            assert reason.startswith('watchdog: no valid state for'), reason
-            assert wait(lambda: not recorder.recording, 10.0)
-            assert not probe.messages('dataset')
-            (first_bag,) = [p for p in bags.iterdir() if p.is_dir()]
-            record = bag_io.read_record(first_bag)
-            assert record.t0 == t0 and record.t[-1] >= t0 + 29.0, (record.t0, record.t[-1])
-
-            start_sim()
-            assert wait(lambda: probe.sim_time < t0, 30.0, 0.005), (probe.sim_time, sim_logs())
-            assert wait(lambda: probe.sim_time >= START_AT, 60.0, 0.005), (probe.sim_time, sim_logs())
-            answer = call(probe.start_client, Trigger.Request())
-            assert answer.success, answer.message
-            assert wait(lambda: probe.first('model'), MODEL_TIMEOUT), (
-                probe.states('identification_status')[-1:], len(probe.messages('dataset')), sim_logs())
-            (model,) = probe.messages('model')
-    finally:
-        for proc, log in sims:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-            wait_or_kill(proc, 15.0)
-            log.close()
+        sim.start()
+        assert wait(lambda: probe.sim_time < t0, 30.0, 0.005), (probe.sim_time, sim.logs())
+        assert wait(lambda: probe.sim_time >= START_AT, 60.0, 0.005), (probe.sim_time, sim.logs())
+        answer = call(probe.start_client, Trigger.Request())
+        assert answer.success, answer.message
+        assert wait(lambda: probe.first('model'), MODEL_TIMEOUT), (
+            probe.states('identification_status')[-1:], len(probe.messages('dataset')), sim.logs())
+        (model,) = probe.messages('model')
     values = values_of(model)
     assert values['samples'] == SAMPLES
     (dataset,) = probe.messages('dataset')
@@ -557,9 +581,6 @@ def test_relay_pid_killed_mid_experiment_holds_the_lockstep_and_a_restarted_one_
     # without its controller; the recorder keeps recording nothing new until the new relay_pid
     # says 'idle', then closes a readable bag and publishes no dataset; the lockstep goes on with
     # the new relay_pid, and a second experiment gives G1.
-    env = workspace_environment()
-    env.update(ROS_DOMAIN_ID=str(ros_context.get_domain_id()), PYTHONUNBUFFERED='1',
-               ROS_LOG_DIR=str(tmp_path / 'ros_log'))
     bags = tmp_path / 'bags'
     params = ['--ros-args', '--params-file']
     recorder = RecorderNode(context=ros_context, namespace=namespace,
@@ -570,19 +591,6 @@ def test_relay_pid_killed_mid_experiment_holds_the_lockstep_and_a_restarted_one_
                                 cli_args=params + [str(IDENTIFIER_CONFIG)],
                                 parameter_overrides=[Parameter('structure', value='fo1')])
     probe = Probe(ros_context, namespace, clock=True)
-    command = [executable('relay_pid', 'relay_pid'), '--ros-args', '-r', f'__ns:={namespace}',
-               '--params-file', str(PID_CONFIG)]
-    controllers = []
-
-    def start_relay_pid():
-        log = open(tmp_path / f'relay_pid_{len(controllers)}.log', 'w')
-        controllers.append((subprocess.Popen(command, env=env, cwd=tmp_path, stdout=log,
-                                             stderr=subprocess.STDOUT), log))
-
-    def logs():
-        return '\n'.join((tmp_path / f'relay_pid_{i}.log').read_text()[-1500:]
-                         for i in range(len(controllers)))
-
     def start_experiment(deadline):
         # the loops settle again after the first experiment's relay: "not settled" is retried
         while True:
@@ -590,30 +598,30 @@ def test_relay_pid_killed_mid_experiment_holds_the_lockstep_and_a_restarted_one_
             if answer.success or 'settled' not in answer.message or time.monotonic() > deadline:
                 return answer
             time.sleep(0.5)
-    try:
-        start_relay_pid()
+    with Restartable(ros_context, tmp_path, 'relay_pid', 'relay_pid', '--ros-args', '-r',
+                     f'__ns:={namespace}', '--params-file', str(PID_CONFIG)) as relay_pid:
+        relay_pid.start()
         assert wait(lambda: recorder.count_publishers('command') >= 1
-                    and probe.count_publishers('experiment_status') >= 1, 30.0), logs()
+                    and probe.count_publishers('experiment_status') >= 1, 30.0), relay_pid.logs()
         time.sleep(DISCOVERY_SLACK)
         sim = TrmsSimNode(context=ros_context, namespace=namespace,
                           cli_args=params + [str(SIM_CONFIG)],
                           parameter_overrides=[Parameter('lockstep_subscribers', value=2)])
         with spin(ros_context, [sim, recorder, identifier, probe]):
-            assert wait(lambda: sim.sim_time >= START_AT, 60.0, 0.005), (sim.sim_time, logs())
+            assert wait(lambda: sim.sim_time >= START_AT, 60.0, 0.005), (sim.sim_time, relay_pid.logs())
             assert start_experiment(time.monotonic() + 30.0).success
             assert wait(lambda: probe.status('experiment_status', 'running') is not None, 10.0)
             t0 = float(probe.status('experiment_status', 'running')['t0'])
             assert wait(lambda: sim.sim_time >= t0 + 30.0, 30.0, 0.005), sim.sim_time
-            controllers[0][0].kill()
-            controllers[0][0].wait(timeout=10.0)
+            relay_pid.kill()
             frozen = sim.sim_time
             time.sleep(3.0)
             assert sim.sim_time == frozen       # lockstep: no step without a command
             assert recorder.recording and not probe.messages('dataset')
 
-            start_relay_pid()
-            assert wait(lambda: not recorder.recording, 30.0), logs()
-            assert wait(lambda: sim.sim_time > frozen + 10.0, 30.0, 0.005), (sim.sim_time, logs())
+            relay_pid.start()
+            assert wait(lambda: not recorder.recording, 30.0), relay_pid.logs()
+            assert wait(lambda: sim.sim_time > frozen + 10.0, 30.0, 0.005), (sim.sim_time, relay_pid.logs())
             assert not probe.messages('dataset')
             (first_bag,) = [p for p in bags.iterdir() if p.is_dir()]
             record = bag_io.read_record(first_bag)
@@ -626,14 +634,8 @@ def test_relay_pid_killed_mid_experiment_holds_the_lockstep_and_a_restarted_one_
             answer = start_experiment(time.monotonic() + 60.0)
             assert answer.success, answer.message
             assert wait(lambda: probe.first('model'), MODEL_TIMEOUT), (
-                probe.states('identification_status')[-1:], len(probe.messages('dataset')), logs())
+                probe.states('identification_status')[-1:], len(probe.messages('dataset')), relay_pid.logs())
             (model,) = probe.messages('model')
-    finally:
-        for proc, log in controllers:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-            wait_or_kill(proc, 15.0)
-            log.close()
     values = values_of(model)
     assert values['ok'], values['reasons']
     assert values['samples'] == SAMPLES
@@ -660,47 +662,26 @@ def test_an_identifier_killed_mid_fit_leaves_no_fit_running_and_a_restarted_one_
     # The identifier a process, the G1 dataset latched on its topic; killed (SIGKILL) while its
     # fit runs in its child: the child ends with it.  A new identifier gets the latched dataset
     # and publishes the model.
-    env = workspace_environment()
-    env.update(ROS_DOMAIN_ID=str(ros_context.get_domain_id()), PYTHONUNBUFFERED='1',
-               ROS_LOG_DIR=str(tmp_path / 'ros_log'))
     publisher = Node('recorder', context=ros_context, namespace=namespace)
     dataset_pub = publisher.create_publisher(Float64MultiArray, 'dataset', QoSProfile(
         depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
     record = bag_io.read_record(ROOT / 'bags' / 'sample_g1_20261213_103006')
     probe = Probe(ros_context, namespace)
-    command = [executable('fracid_ros', 'identifier'), '--ros-args', '-r', f'__ns:={namespace}',
-               '--params-file', str(IDENTIFIER_CONFIG), '-p', 'structure:=fo2']
-    procs = []
-
-    def start():
-        log = open(tmp_path / f'identifier_{len(procs)}.log', 'w')
-        procs.append((subprocess.Popen(command, env=env, cwd=tmp_path, stdout=log,
-                                       stderr=subprocess.STDOUT), log))
-        return procs[-1][0]
-
-    def logs():
-        return '\n'.join((tmp_path / f'identifier_{i}.log').read_text()[-1500:] for i in range(len(procs)))
-    try:
-        with spin(ros_context, [publisher, probe]):
-            dataset_pub.publish(dataset_message(record))
-            first = start()
-            assert wait(lambda: probe.status('identification_status', 'running') is not None, 60.0), logs()
-            assert wait(lambda: _children(first.pid), 10.0), logs()
-            children = _children(first.pid)
-            time.sleep(0.5)
-            first.kill()
-            first.wait(timeout=10.0)
-            assert wait(lambda: not any(pathlib.Path(f'/proc/{c}').exists() for c in children), 10.0), \
-                f'the fit {children} outlived its identifier'
-            assert not probe.messages('model')
-            start()
-            assert wait(lambda: probe.first('model'), PROCESS_MODEL_TIMEOUT), logs()
-    finally:
-        for proc, log in procs:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-            wait_or_kill(proc, 15.0)
-            log.close()
+    with Restartable(ros_context, tmp_path, 'fracid_ros', 'identifier', '--ros-args', '-r',
+                     f'__ns:={namespace}', '--params-file', str(IDENTIFIER_CONFIG),
+                     '-p', 'structure:=fo2') as identifier, spin(ros_context, [publisher, probe]):
+        dataset_pub.publish(dataset_message(record))
+        first = identifier.start()
+        assert wait(lambda: probe.status('identification_status', 'running') is not None, 60.0), identifier.logs()
+        assert wait(lambda: _children(first.pid), 10.0), identifier.logs()
+        children = _children(first.pid)
+        time.sleep(0.5)
+        identifier.kill()
+        assert wait(lambda: not any(pathlib.Path(f'/proc/{c}').exists() for c in children), 10.0), \
+            f'the fit {children} outlived its identifier'
+        assert not probe.messages('model')
+        identifier.start()
+        assert wait(lambda: probe.first('model'), PROCESS_MODEL_TIMEOUT), identifier.logs()
     (model,) = probe.messages('model')
     values = values_of(model)
     assert values['ok'] and values['structure'] == 'fo2', values['reasons']

@@ -43,6 +43,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+from test_tuner_node import g1_event
 from trms_sim.linear import plant_spec
 from trms_sim.trms_sim_node import TrmsSimNode
 
@@ -259,7 +260,7 @@ def test_the_identifier_survives_malformed_datasets_and_then_fits_g1(ros_context
 @pytest.mark.parametrize('seed', SEEDS)
 def test_the_tuner_survives_malformed_models_and_then_designs(ros_context, namespace, wait, seed):
     rng = random.Random(5000 + seed)
-    valid = _g1_event(namespace + '/identifier')
+    valid = g1_event(namespace + '/identifier')
     pid = RelayPidNode(context=ros_context, namespace=namespace,
                        cli_args=['--ros-args', '--params-file', str(PID_CONFIG)])
     tuner = TunerNode(context=ros_context, namespace=namespace,
@@ -296,13 +297,3 @@ def test_the_tuner_survives_malformed_models_and_then_designs(ros_context, names
         assert result['ok'] and max(result['new']['robustness']['ms']) <= 1.6 + 1e-9, result.get('reasons')
         assert not spinner.errors, spinner.errors[:5]
 
-
-def _g1_event(node_name):
-    params = []
-    for i, row in enumerate(plant_spec('g1').elements):
-        for j, e in enumerate(row):
-            g = f'g{i + 1}{j + 1}'
-            for key in ('num_coefficients', 'num_orders', 'den_coefficients', 'den_orders'):
-                params.append(Parameter(f'{g}.{key}', Parameter.Type.DOUBLE_ARRAY, [float(v) for v in getattr(e, key)]))
-            params.append(Parameter(f'{g}.delay', Parameter.Type.DOUBLE, float(e.delay)))
-    return ParameterEvent(node=node_name, new_parameters=[p.to_parameter_msg() for p in params])

@@ -308,9 +308,11 @@ def _fft_size(n: int) -> int:
     return 1 << max(1, int(n - 1).bit_length())
 
 
-#: threads for a batch of transforms (scipy.fft's ``workers``): the fits' batches are large
-#: enough to use both cores of a small machine
-FFT_WORKERS = min(2, os.cpu_count() or 1)
+#: threads for a batch of transforms (scipy.fft's ``workers``; ``FRACID_FFT_WORKERS`` sets it).
+#: One by default: two made the Jacobian of a 16 384-block fit 1.4 times faster in wall time,
+#: but the identification tests 1.2 times slower (most batches are small, and the threads'
+#: hand-offs cost more than they save on two cores).
+FFT_WORKERS = max(1, int(os.environ.get('FRACID_FFT_WORKERS', '1')))
 
 
 def convolution_size(m: int) -> int:
