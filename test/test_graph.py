@@ -518,6 +518,19 @@ class Restartable:
             log.close()
 
 
+def recorder_and_identifier(ros_context, namespace, bags):
+    """The shipped recorder (M = SAMPLES, bags in ``bags``) and identifier (fo1) nodes."""
+    params = ['--ros-args', '--params-file']
+    recorder = RecorderNode(context=ros_context, namespace=namespace,
+                            cli_args=params + [str(RECORDER_CONFIG)], parameter_overrides=[
+                                Parameter('samples', value=SAMPLES),
+                                Parameter('bag_directory', value=str(bags))])
+    identifier = IdentifierNode(context=ros_context, namespace=namespace,
+                                cli_args=params + [str(IDENTIFIER_CONFIG)],
+                                parameter_overrides=[Parameter('structure', value='fo1')])
+    return recorder, identifier
+
+
 def test_a_simulator_killed_mid_experiment_aborts_it_and_a_restarted_one_runs_the_next(
         ros_context, namespace, wait, call, spin, tmp_path):
     # relay_pid, the recorder and the identifier in this process; the simulator a process,
@@ -528,13 +541,7 @@ def test_a_simulator_killed_mid_experiment_aborts_it_and_a_restarted_one_runs_th
     bags = tmp_path / 'bags'
     params = ['--ros-args', '--params-file']
     pid = RelayPidNode(context=ros_context, namespace=namespace, cli_args=params + [str(PID_CONFIG)])
-    recorder = RecorderNode(context=ros_context, namespace=namespace,
-                            cli_args=params + [str(RECORDER_CONFIG)], parameter_overrides=[
-                                Parameter('samples', value=SAMPLES),
-                                Parameter('bag_directory', value=str(bags))])
-    identifier = IdentifierNode(context=ros_context, namespace=namespace,
-                                cli_args=params + [str(IDENTIFIER_CONFIG)],
-                                parameter_overrides=[Parameter('structure', value='fo1')])
+    recorder, identifier = recorder_and_identifier(ros_context, namespace, bags)
     probe = Probe(ros_context, namespace, clock=True)
     with Restartable(ros_context, tmp_path, 'trms_sim', 'trms_sim', '--ros-args', '-r',
                      f'__ns:={namespace}', '--params-file', str(SIM_CONFIG),
@@ -583,14 +590,9 @@ def test_relay_pid_killed_mid_experiment_holds_the_lockstep_and_a_restarted_one_
     # the new relay_pid, and a second experiment gives G1.
     bags = tmp_path / 'bags'
     params = ['--ros-args', '--params-file']
-    recorder = RecorderNode(context=ros_context, namespace=namespace,
-                            cli_args=params + [str(RECORDER_CONFIG)], parameter_overrides=[
-                                Parameter('samples', value=SAMPLES),
-                                Parameter('bag_directory', value=str(bags))])
-    identifier = IdentifierNode(context=ros_context, namespace=namespace,
-                                cli_args=params + [str(IDENTIFIER_CONFIG)],
-                                parameter_overrides=[Parameter('structure', value='fo1')])
+    recorder, identifier = recorder_and_identifier(ros_context, namespace, bags)
     probe = Probe(ros_context, namespace, clock=True)
+
     def start_experiment(deadline):
         # the loops settle again after the first experiment's relay: "not settled" is retried
         while True:
