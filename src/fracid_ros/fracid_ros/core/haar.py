@@ -348,9 +348,8 @@ def causal_convolve(a: ArrayLike, b: ArrayLike, m: int | None = None) -> FloatAr
         m = max(a.shape[-1], b.shape[-1])
     n = _fft_size(a.shape[-1] + b.shape[-1] - 1)
     # Candidates of the global search may diverge; their overflow is detected downstream
-    # (kernel_diverges), not an error here.
-    with np.errstate(over='ignore', invalid='ignore'):
-        return convolve_spectra(spectrum(a, n), spectrum(b, n), n, m)
+    # (kernel_diverges), not an error here (convolve_spectra keeps numpy quiet about it).
+    return convolve_spectra(spectrum(a, n), spectrum(b, n), n, m)
 
 
 def series_inverse(d: ArrayLike) -> FloatArray:

@@ -449,12 +449,12 @@ class OutputProblem:
         # Each row's spectrum is taken once and shared by the products it enters (all causal
         # convolutions of length-mf rows, without wrap-around at nfft).
         nfft = convolution_size(mf)
-        inv_d = spectrum(series_inverse(d), nfft)                            # (p, f)
-        g = convolve_spectra(spectrum(n, nfft), inv_d, nfft, mf)            # (p, mf)
+        inv_d_hat = spectrum(series_inverse(d), nfft)                        # (p, f)
+        g = convolve_spectra(spectrum(n, nfft), inv_d_hat, nfft, mf)        # (p, mf)
         bad = kernel_diverges(g) | path.unstable(theta)
         g_hat = spectrum(g, nfft)
         dn_dd = dn - convolve_spectra(g_hat[:, None, :], spectrum(dd, nfft), nfft, mf)
-        dg = convolve_spectra(inv_d[:, None, :], spectrum(dn_dd, nfft), nfft, mf)     # (p, k, mf)
+        dg = convolve_spectra(inv_d_hat[:, None, :], spectrum(dn_dd, nfft), nfft, mf)  # (p, k, mf)
         u_hat = self._input_spectrum(j, nfft)                                # (S, f)
         z = convolve_spectra(u_hat, g_hat[:, None, :], nfft, mf)            # (p, S, mf)
         dz = convolve_spectra(u_hat, spectrum(dg, nfft)[:, :, None, :], nfft, mf)     # (p, k, S, mf)
