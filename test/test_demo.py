@@ -40,13 +40,16 @@ def test_the_demo_on_g1_prints_four_models_and_leaves_the_bag_and_the_model_json
             cwd=tmp_path, env=env, capture_output=True, text=True, timeout=DEMO_TIMEOUT)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     out = done.stdout
-    # the call once the demo sees sim t >= 300 s; its /clock may lag the simulator a few samples
-    assert re.search(r'\[demo\] start_experiment at sim t = 30[0-4]\.', out), out
+    # The call once the demo sees sim t >= 300 s.  The lockstep runs on while the demo's /clock
+    # and its call travel: at 1000 samples/s of 0.25 s (the events executor), 20 ms of latency
+    # is 5 s of sim (306.25 s measured once with the whole suite on the cores).
+    match = re.search(r'\[demo\] start_experiment at sim t = (\d+\.\d+) s', out)
+    assert match and 300.0 <= float(match.group(1)) <= 320.0, out
     printed = {m.group(1): m.group(0) for m in re.finditer(r'^(g\d\d)\(s\) = .*$', out, re.M)}
     assert sorted(printed) == list(ELEMENTS)
     (bag,) = [p for p in bags.iterdir() if p.is_dir()]
     record = bag_io.read_record(bag)
-    assert record.t[0] == 0.0 and 300.0 <= record.t0 <= 305.0
+    assert record.t[0] == 0.0 and 300.0 <= record.t0 <= 320.0
     model = json.loads(bag.with_name(bag.name + '.model.json').read_text())
     assert model['structure'] == 'fo1' and model['warnings'] == []
     assert model['diagnostics'] == {'ok': True, 'reasons': []}
