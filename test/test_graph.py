@@ -196,13 +196,7 @@ def g1_graph(ros_context, namespace, spin, wait, call, tmp_path):
     # recorder sees sample 0 (lockstep starts once relay_pid is matched).
     pid = RelayPidNode(context=ros_context, namespace=namespace,
                        cli_args=params + [str(PID_CONFIG)])
-    recorder = RecorderNode(context=ros_context, namespace=namespace,
-                            cli_args=params + [str(RECORDER_CONFIG)], parameter_overrides=[
-                                Parameter('samples', value=SAMPLES),
-                                Parameter('bag_directory', value=str(tmp_path))])
-    identifier = IdentifierNode(context=ros_context, namespace=namespace,
-                                cli_args=params + [str(IDENTIFIER_CONFIG)],
-                                parameter_overrides=[Parameter('structure', value='fo1')])
+    recorder, identifier = recorder_and_identifier(ros_context, namespace, tmp_path)
     probe = Probe(ros_context, namespace)
     sim = TrmsSimNode(context=ros_context, namespace=namespace,
                       cli_args=params + [str(SIM_CONFIG)])
