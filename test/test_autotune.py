@@ -279,6 +279,51 @@ def test_autotune_fails_at_once_with_the_reason_when_the_identification_fails(
     assert setpoints == {**SETPOINTS, **TRMS_PROBES}
 
 
+def test_a_tuner_that_stops_mid_autotune_leaves_the_loops_on_the_values_before_its_trial(
+        ros_context, namespace, spin, wait, call, tmp_path):
+    """The tuner goes away with the new gains on and the verification's setpoints set: relay_pid's lease runs out."""
+    ros = ['--ros-args', '--params-file']
+    pid = RelayPidNode(context=ros_context, namespace=namespace, cli_args=ros + [str(PID_CONFIG)])
+    recorder = RecorderNode(context=ros_context, namespace=namespace, cli_args=ros + [str(RECORDER_CONFIG)],
+                            parameter_overrides=[Parameter('samples', value=SAMPLES),
+                                                 Parameter('pre_window', value=300.0),
+                                                 Parameter('bag_directory', value=str(tmp_path))])
+    identifier = IdentifierNode(context=ros_context, namespace=namespace, cli_args=ros + [str(IDENTIFIER_CONFIG)],
+                                parameter_overrides=[Parameter('structure', value='fo1')])
+    lease = 1.0
+    tuner = TunerNode(context=ros_context, namespace=namespace, parameter_overrides=[
+        Parameter(k, value=v) for k, v in {'maxiter': 15, 'auto': False, 'autotune.retry_period': 0.2,
+                                           'autotune.trial_lease': lease}.items()])
+    probe = Probe(ros_context, namespace)
+    sim = TrmsSimNode(context=ros_context, namespace=namespace, cli_args=ros + [str(SIM_CONFIG)])
+
+    def values():
+        gains = {loop: tuple(pid.get_parameter(f'{loop}.{k}').value for k in ('kp', 'ki', 'kd')) for loop in OLD}
+        return gains, {k: pid.get_parameter(k).value for k in SETPOINTS | TRMS_PROBES}
+
+    def verifying_the_new_gains():
+        with probe.lock:
+            stage = any(m == 'autotuning' and 'verifying the new' in r for m, r in probe.states)
+        return stage and values()[1]['setpoint.step_time'] != SETPOINTS['setpoint.step_time']
+    with spin(ros_context, [sim, pid, recorder, identifier, probe]):
+        with spin(ros_context, [tuner]):
+            assert wait(lambda: sim.sim_time >= 1.0, 30.0)
+            assert call(probe.autotune, Trigger.Request()).success
+            assert wait(verifying_the_new_gains, RESULT_TIMEOUT), probe.states[-3:]
+            during = values()
+            stopped = time.monotonic()
+        # the tuner is gone (its executor stopped, the node destroyed): no renewal, no result
+        assert wait(lambda: values() == (OLD, SETPOINTS | TRMS_PROBES), lease + 3.0), values()
+        back = time.monotonic() - stopped
+        assert pid.get_parameter('trial.lease').value == 0.0
+        t_back = sim.sim_time
+        assert wait(lambda: sim.sim_time > t_back + 20.0, 10.0)     # the loops run on
+    assert during[0] != OLD and during[1] != SETPOINTS | TRMS_PROBES
+    assert not probe.results and probe.states[-1][0] == 'autotuning'
+    assert back < lease + 3.0
+    print(f'\nthe values from before the trial were back {back:.2f} s after the tuner stopped (lease {lease:g} s)')
+
+
 def test_verification_parameters_step_from_the_present_setpoints():
     values = {**SETPOINTS, 'loop1.probe_step.time': 60.0, 'loop1.probe_step.size': 0.05,
               'loop2.probe_step.time': 0.0}

@@ -24,6 +24,7 @@ import numpy as np
 from parameter_files import flat_parameters
 import pytest
 from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -503,6 +504,47 @@ def test_a_gain_change_through_set_parameters_is_bumpless(ros_context, namespace
     assert abs(rec[k, 4] - rec[k - 1, 4]) < 1e-3 < 0.05 * e2   # 1e-3: one integral increment
     # the new integral action then removes loop 2's offset
     assert abs(1.0 - rec[-1, 2]) < 0.5 * abs(1.0 - rec[k, 2])
+
+
+def test_a_trial_whose_lease_is_not_renewed_goes_back_to_the_values_before_it(
+        ros_context, namespace, spin, wait, call):
+    """A tuner that opens a trial and dies: relay_pid sets every changed value back by itself."""
+    node = RelayPidNode(context=ros_context, namespace=namespace)
+    probe = Node('probe', context=ros_context, namespace=namespace)
+    client = probe.create_client(SetParametersAtomically, 'relay_pid/set_parameters_atomically')
+
+    def atomically(**values):
+        request = SetParametersAtomically.Request(parameters=[
+            Parameter(k.replace('__', '.'), value=v).to_parameter_msg() for k, v in values.items()])
+        return call(client, request).result
+
+    def current(name):
+        return node.get_parameter(name).value
+    with spin(ros_context, [node, probe]):
+        opened = atomically(loop1__kp=2.5, loop2__setpoint=0.5, trial__lease=0.6)
+        assert opened.successful, opened.reason
+        # a change inside the trial, and a renewal, keep it open past its first lease
+        assert atomically(loop1__kp=3.0, loop1__ki=0.01).successful
+        time.sleep(0.4)
+        assert atomically(trial__lease=0.6).successful
+        time.sleep(0.4)
+        assert (current('loop1.kp'), current('loop1.ki'), current('loop2.setpoint')) == (3.0, 0.01, 0.5)
+        # no renewal: within the lease and the 0.1 s timer everything is back, the gains bumplessly
+        assert wait(lambda: current('trial.lease') == 0.0, timeout=1.5)
+        back = (current('loop1.kp'), current('loop1.ki'), current('loop2.setpoint'))
+        gains = node.controller.pids[0].gains
+        late = atomically(trial__lease=0.6)
+        # a trial that is closed keeps its values
+        assert atomically(loop1__kd=0.01, trial__lease=5.0).successful
+        closed = atomically(trial__lease=0.0)
+        time.sleep(0.3)
+        kept = current('loop1.kd')
+    defaults = (PARAMETERS['loop1.kp']['default'], PARAMETERS['loop1.ki']['default'],
+                PARAMETERS['loop2.setpoint']['default'])
+    assert back == defaults
+    assert (gains.kp, gains.ki) == defaults[:2]
+    assert not late.successful and 'none is open' in late.reason and 'went back' in late.reason, late.reason
+    assert closed.successful and kept == 0.01
 
 
 @pytest.mark.parametrize('name, value, reason', [

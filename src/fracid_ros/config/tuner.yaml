@@ -31,3 +31,4 @@
       rest_time: 0.0            # sim s since the last change of gains before an experiment
       prediction_tolerance: 0.5 # the model must predict the old gains' IAE within this
       abort_deviation: 1.0      # abort a verification this many loop steps off the prediction
+      trial_lease: 10.0         # wall s: the autotune's changes go back when the tuner stops renewing

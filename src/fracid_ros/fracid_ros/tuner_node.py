@@ -40,8 +40,8 @@ Interface (all names relative):
   ``maxiter``, ``seed``, ``service_timeout``, ``design_process`` (each design in a child
   process: :mod:`fracid_ros.worker_process`); ``autotune.settle_time``, ``lead``,
   ``improvement_min``, ``start_timeout``, ``retry_period``, ``model_timeout``,
-  ``stall_timeout``, ``rest_time``, ``prediction_tolerance``, ``abort_deviation`` (each with its
-  range and description).
+  ``stall_timeout``, ``rest_time``, ``prediction_tolerance``, ``abort_deviation``,
+  ``trial_lease`` (each with its range and description).
 
 Autotune (issue 7): the service ``autotune`` (std_srvs/Trigger) answers at once and runs the
 whole sequence in a worker thread while the node goes on serving (a second call, ``tune`` and the
@@ -76,6 +76,11 @@ whole sequence in a worker thread while the node goes on serving (a second call,
    predicted total IAE), sim and wall times; one summary line goes to the log.  ``tuning_status``
    says ``autotuning`` (with the stage) while it runs, then ``applied`` (new gains kept),
    ``kept`` (design refused), ``restored`` (old gains back) or ``failed``.
+
+Every change the autotune makes to relay_pid (setpoints, gains) is a *trial* under relay_pid's
+``trial.lease`` (``autotune.trial_lease`` wall s, renewed four times per lease by a timer): the
+result closes it (the values stay), a failure ends it at once (relay_pid sets back every value
+from before the trial), and when this node dies relay_pid does the same when the lease runs out.
 """
 
 import json
@@ -98,6 +103,8 @@ from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import IntegerRange
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.msg import ParameterEvent
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter import parameter_value_to_python
@@ -127,6 +134,10 @@ SETPOINT_READ = ['setpoint.kind', 'setpoint.step_time'] + [
     f'loop{i}.{k}' for i in (1, 2)
     for k in ('setpoint', 'setpoint_before_step', 'step_delay', 'probe_step.time', 'probe_step.size')]
 WORKER_JOIN_TIMEOUT = 1.0
+#: relay_pid's parameter that opens, renews and closes a trial (relay_pid.trial.LEASE_PARAMETER).
+LEASE_PARAMETER = 'trial.lease'
+#: The lease (s) that ends a failed autotune's trial: relay_pid puts the values back at once.
+TRIAL_ABORT_LEASE = 1e-3
 #: Wall s between two looks at a condition the autotune worker waits for.
 POLL = 0.005
 #: Depth of the state and command readers (a busy executor must not lose verification samples).
@@ -287,6 +298,10 @@ class TunerNode(Node):
         self.declare_parameter('autotune.abort_deviation', 1.0, _described(
             "abort the new gains' verification, and restore the old gains at once, when an output "
             'leaves its predicted response by more than this many times its loop step (0: never)', 0.0, 1e6))
+        self.declare_parameter('autotune.trial_lease', 10.0, _described(
+            "wall s of the lease on relay_pid's trial.lease: every change of the autotune goes back by "
+            'itself when this node stops renewing it (it died) (0: no lease, a dead tuner leaves its '
+            'trial values)', 0.0, 3600.0))
         if self.get_parameter('structure').value not in ('pid', 'pi'):
             self.destroy_node()
             raise ValueError(f"structure must be 'pid' or 'pi'; got {self.get_parameter('structure').value!r}")
@@ -314,6 +329,13 @@ class TunerNode(Node):
         self._experiment = ('', {}, 0)  # relay_pid's experiment_status: message, values, count
         self._fit_failures = (0, '')    # the identifier's failed fits: count, the last reason
         self._recording = None          # list of (publish_ns, receive_ns, topic, value) while verifying
+        # the autotune's trial at relay_pid: its lease (s) while open, when it was last sent, and the
+        # reason relay_pid gave when a renewal was refused; the lock orders every request that
+        # carries trial.lease, so that a renewal never follows the call that closed the trial
+        self._trial_lock = threading.Lock()
+        self._trial = None
+        self._trial_sent = 0.0
+        self._trial_lost = ''
 
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -335,6 +357,8 @@ class TunerNode(Node):
         self._done_guard = self.create_guard_condition(self._on_design_done)
         self._wait_timer = self.create_timer(0.1, self._poll_services)
         self._wait_timer.cancel()
+        # wall time: the lease is about this process being alive, whatever the sim clock does
+        self._trial_timer = self.create_timer(0.25, self._renew_trial, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._publish_status('idle')
 
     # ------------------------------------------------------------------ inputs
@@ -589,6 +613,7 @@ class TunerNode(Node):
         """Worker thread: the whole sequence; every wait is bounded and gives up when the node closes."""
         started = time.monotonic()
         self._old_pids = None           # set once new gains went to relay_pid
+        self._trial_lost = ''
         try:
             self._autotune_sequence(started)
         except _Closing:
@@ -614,6 +639,7 @@ class TunerNode(Node):
                 reason += '; old gains restored'
             except (_Failed, _Closing) as exc:
                 reason += f'; the old gains could not be restored: {exc}'
+        self._end_trial(keep=False)
         self._autotuning = False
         if not self._closing:
             self._publish_status('failed', 'autotune: ' + reason)
@@ -652,6 +678,8 @@ class TunerNode(Node):
         while True:
             if self._closing:
                 raise _Closing()
+            if self._trial_lost:
+                raise _Failed(f'relay_pid ended the trial: {self._trial_lost}')
             if guard is not None:
                 with self._lock:
                     sample = self._y_latest
@@ -692,13 +720,65 @@ class TunerNode(Node):
         return {n: parameter_value_to_python(v) for n, v in zip(names, response.values)}
 
     def _set(self, values, what):
-        """Set relay_pid's parameters in one atomic call (all or none); raise _Failed when refused."""
+        """
+        Set relay_pid's parameters in one atomic call (all or none); raise _Failed when refused.
+
+        With ``autotune.trial_lease`` the call carries ``trial.lease``: the first opens the trial
+        at relay_pid (the values before it are remembered there), the others renew it.
+        """
+        if self._trial_lost:
+            raise _Failed(f'relay_pid ended the trial: {self._trial_lost}')
+        lease = self.get_parameter('autotune.trial_lease').value
         params = [Parameter(k, value=v) for k, v in values.items()]
         timeout = self.get_parameter('service_timeout').value
-        response = self._result(self._client.set_parameters_atomically(params), timeout, what)
+        with self._trial_lock:
+            if lease > 0.0:
+                params.append(Parameter(LEASE_PARAMETER, value=float(lease)))
+                self._trial, self._trial_sent = float(lease), time.monotonic()
+            future = self._client.set_parameters_atomically(params)
+        response = self._result(future, timeout, what)
         self._changed_at = self._now()[0]
         if not response.result.successful:
             raise _Failed(f'{what}: {self._relay_pid} refused: {response.result.reason}')
+
+    def _renew_trial(self):
+        """Timer: renew the open trial's lease four times per lease (a request, no wait)."""
+        with self._trial_lock:
+            if self._trial is None or time.monotonic() - self._trial_sent < self._trial / 4.0:
+                return
+            self._trial_sent = time.monotonic()
+            future = self._client.set_parameters_atomically([Parameter(LEASE_PARAMETER, value=self._trial)])
+        future.add_done_callback(self._on_renewed)
+
+    def _on_renewed(self, future):
+        try:
+            result = future.result().result
+        except Exception as exc:  # noqa: B902 - a lost answer: the next renewal tries again
+            self.get_logger().warning(f'trial lease renewal at {self._relay_pid} got no answer: {exc}')
+            return
+        if not result.successful:
+            self._trial_lost = result.reason
+            self.get_logger().error(f'trial lease renewal refused by {self._relay_pid}: {result.reason}')
+
+    def _end_trial(self, keep):
+        """
+        Close the autotune's trial at relay_pid: keep the values (``trial.lease`` 0), or set the lease to
+        a millisecond so that relay_pid puts back every value from before the trial at once.
+        """
+        with self._trial_lock:
+            lease, self._trial = self._trial, None
+            if lease is None or self._closing:
+                return
+            future = self._client.set_parameters_atomically(
+                [Parameter(LEASE_PARAMETER, value=0.0 if keep else TRIAL_ABORT_LEASE)])
+        what = 'closing the trial' if keep else 'ending the trial (relay_pid sets back the values from before it)'
+        try:
+            response = self._result(future, self.get_parameter('service_timeout').value, what)
+        except (_Failed, _Closing) as exc:
+            self.get_logger().warning(f'{what}: {exc}; the lease runs out within {lease:g} s')
+            return
+        if not response.result.successful:
+            self.get_logger().warning(f'{what}: {self._relay_pid} refused: {response.result.reason}')
 
     def _start_experiment(self):
         rest = self.get_parameter('autotune.rest_time').value
@@ -915,6 +995,7 @@ class TunerNode(Node):
         return t[sel], samples.u[sel].T, samples.y[sel].T
 
     def _autotune_done(self, result, report, kept, restored, reason, state, started):
+        self._end_trial(keep=True)
         out = result.to_dict()
         out['applied'] = kept
         out['applied_reason'] = reason

@@ -25,6 +25,10 @@ a throttled warning: no command is published for it, it does not feed the watchd
 reaches the controller's state.  A position beyond ``max_abs_output`` during an experiment also
 aborts it, as any position outside the safe band does.
 
+A tuner trying gains on the live loops sets them with ``trial.lease`` (:mod:`relay_pid.trial`):
+the values every parameter had before the trial go back by themselves when the lease is not
+renewed in time (the tuner died), and a renewal after that is refused with the reason.
+
 The watchdog runs on the steady clock (wall time), whatever ``use_sim_time`` says: under sim
 time, a simulator that dies stops ``/clock`` too, and a timer or an age measured on the node's
 clock would then never trip.  Everything about the samples (t0, the settle check, the maximum
@@ -48,6 +52,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSProfile
@@ -60,6 +65,8 @@ from relay_pid.control import Relay
 from relay_pid.control import TitoRelayPid
 from relay_pid.experiment import mixed_sinusoid
 from relay_pid.experiment import step_setpoint
+from relay_pid.trial import LEASE_PARAMETER
+from relay_pid.trial import TrialLease
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -197,6 +204,11 @@ PARAMETERS = {
                               'watchdog trips', constraints='two finite values'),
     'safety.max_duration': _p(_DOUBLE, 600.0, 'abort an experiment this long after t0, in '
                               'state time [s] (0: no limit)', 0.0, 1e9),
+    LEASE_PARAMETER: _p(_DOUBLE, 0.0, 'lease of a trial, in wall time (steady clock) [s]: set '
+                        'with other parameters it opens a trial (their values before it are '
+                        'remembered), alone it renews the open trial, 0 closes it and the values '
+                        'stay; when no renewal comes within the lease, every parameter the trial '
+                        'changed goes back (relay_pid.trial)', 0.0, 3600.0),
     'state_names': _p(_STRING, '', "the plant's output names, comma-separated (e.g. 'pitch,yaw'): "
                       'a state whose names are these in another order is read by name, one with '
                       'other names is dropped; empty: the positions in order, whatever the names',
@@ -431,6 +443,8 @@ class RelayPidNode(Node):
         if timeout > 0.0:
             self._watchdog = self.create_timer(min(0.1, max(0.005, timeout / 5.0)),
                                                self._on_watchdog, clock=self._steady_clock)
+        self._trial = TrialLease()
+        self._trial_timer = self.create_timer(0.1, self._on_trial_timer, clock=self._steady_clock)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._publish_status(self.get_clock().now().to_msg())
@@ -790,6 +804,8 @@ class RelayPidNode(Node):
                     _gains(values, loop)
                     _relay(values, loop)
                 _setpoints(values, self._pairing)
+                if LEASE_PARAMETER in names:
+                    self._trial.check(names, values[LEASE_PARAMETER])
             except (ValueError, TypeError) as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
             return SetParametersResult(successful=True)
@@ -819,6 +835,28 @@ class RelayPidNode(Node):
                 c.max_abs_output = max_abs_outputs(self._values)
             if any('.relay.' in n and old.get(n) != self._values[n] for n in names):
                 self._publish_status(self._stamp_now())
+            lease = self._values[LEASE_PARAMETER] if LEASE_PARAMETER in names else None
+            line = self._trial.changed(old, names, lease, self._steady_seconds())
+            if line:
+                self.get_logger().info(line)
+
+    # ------------------------------------------------------------------ trial lease
+    def _steady_seconds(self):
+        return self._steady_clock.now().nanoseconds * 1e-9
+
+    def _on_trial_timer(self):
+        with self._lock:
+            saved = self._trial.expired(self._steady_seconds())
+            if saved is None:
+                return
+            reason = self._trial.restored
+        values = {**saved, LEASE_PARAMETER: 0.0}
+        result = self.set_parameters_atomically([Parameter(n, value=v) for n, v in values.items()])
+        back = ', '.join(f'{n} = {v!r}' for n, v in sorted(saved.items()))
+        if result.successful:
+            self.get_logger().warning(f'trial: {reason} ({back})')
+        else:
+            self.get_logger().error(f'trial: {reason}, but relay_pid refused them: {result.reason} ({back})')
 
 
 def main(args=None):
