@@ -433,6 +433,27 @@ def test_the_executor_option_is_taken_before_ros_args_and_checked():
         executor_choice(['x', '--executor', 'events'], ('single',))
 
 
+def test_the_executables_give_fast_dds_a_fast_heartbeat_unless_the_environment_names_a_profile(tmp_path):
+    import xml.etree.ElementTree as ElementTree
+    from fracid_ros.executables import HEARTBEAT_PERIOD_NS
+    from fracid_ros.executables import use_fastdds_profile
+    environ = {}
+    path = use_fastdds_profile(environ, directory=str(tmp_path))
+    assert environ == {'FASTRTPS_DEFAULT_PROFILES_FILE': path, 'FASTDDS_DEFAULT_PROFILES_FILE': path}
+    root = ElementTree.parse(path).getroot()
+    ns = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    writer = root.find('f:profiles/f:data_writer', ns)
+    assert writer.get('is_default_profile') == 'true'
+    period = writer.find('f:times/f:heartbeatPeriod', ns)
+    assert (int(period.find('f:sec', ns).text), int(period.find('f:nanosec', ns).text)) == (0, HEARTBEAT_PERIOD_NS)
+    assert HEARTBEAT_PERIOD_NS == 50_000_000
+    # the same file again, not another one; a user's own profile is kept
+    assert use_fastdds_profile({}, directory=str(tmp_path)) == path and len(list(tmp_path.iterdir())) == 1
+    own = {'FASTDDS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'}
+    assert use_fastdds_profile(own, directory=str(tmp_path)) is None
+    assert own == {'FASTDDS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'}
+
+
 @pytest.mark.parametrize('name', ['identifier', 'recorder'])
 def test_a_node_that_cannot_run_on_the_events_executor_refuses_it_with_status_1(name, tmp_path, environment):
     done = subprocess.run([executable(name), '--executor', 'events', '--ros-args', '-r', '__ns:=/refuse'],

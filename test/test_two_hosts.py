@@ -25,12 +25,16 @@ from trms_sim.linear import plant_spec
 from test_executables import CONFIG   # the shipped G1 files and the executables' packages
 from test_executables import INSTALL
 from test_executables import PACKAGE
+from lossy_link import LinkRefused
+from lossy_link import UserspaceLink
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SAMPLES = 256
 START_AT = 250.0
 TIMEOUT = 240.0
 E_F_LIMIT = 2.0
+LOSS = 0.005        # of the frames on the link in user space, each way
+DELAY = 0.001       # s added to each frame that crosses it
 
 #: The client in the controller's namespace: start the experiment once the sim passed START_AT,
 #: print the model's values as one JSON line.
@@ -107,6 +111,32 @@ def hosts():
             _run('ip', 'netns', 'del', ns)
 
 
+@pytest.fixture
+def lossy_hosts():
+    """Two namespaces joined by a link in user space that loses LOSS of the frames and delays them DELAY s."""
+    tag = uuid.uuid4().hex[:6]
+    a, b = f'fx_a_{tag}', f'fx_b_{tag}'
+    made = []
+    try:
+        for ns in (a, b):
+            done = _run('ip', 'netns', 'add', ns)
+            if done.returncode:
+                pytest.skip(f'cannot create a network namespace here: {done.stderr.strip()}')
+            made.append(ns)
+        ends = {a: (f'fxa{tag}', '10.232.0.1/24'), b: (f'fxb{tag}', '10.232.0.2/24')}
+        try:
+            link = UserspaceLink(ends, loss=LOSS, delay=DELAY, seed=7).__enter__()
+        except LinkRefused as exc:
+            pytest.skip(f'cannot join two network namespaces through TAP devices: {exc}')
+        try:
+            yield {'sim': (a, ends[a][0]), 'controller': (b, ends[b][0]), 'link': link}
+        finally:
+            link.__exit__(None, None, None)
+    finally:
+        for ns in made:
+            _run('ip', 'netns', 'del', ns)
+
+
 def _environment(tmp_path, domain):
     out = subprocess.run(['bash', '-c', '. tools/env.sh && env -0'], cwd=ROOT, check=True,
                          capture_output=True, timeout=30).stdout
@@ -114,6 +144,8 @@ def _environment(tmp_path, domain):
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET',
                FASTDDS_BUILTIN_TRANSPORTS='UDPv4', PYTHONUNBUFFERED='1', ROS_LOG_DIR=str(tmp_path / 'ros_log'))
     env.pop('ROS_STATIC_PEERS', None)
+    for name in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'):
+        env.pop(name, None)         # the executables' own profile (a heartbeat every 50 ms)
     return env
 
 
@@ -192,3 +224,19 @@ def test_the_graph_identifies_g1_across_a_link_that_loses_and_delays_packets(hos
     errors = _errors(values)
     assert max(errors.values()) <= E_F_LIMIT, (errors, logs)
     print('\nacross a lossy link (0.5 %, 1 ms), e_f (%): ' + ', '.join(f'{g} {e:.3f}' for g, e in errors.items()))
+
+
+def test_the_graph_identifies_g1_across_a_link_in_user_space_that_loses_and_delays_frames(
+        lossy_hosts, tmp_path, ros_context):
+    values, logs = _experiment(lossy_hosts, tmp_path, ros_context.get_domain_id())
+    counts = lossy_hosts['link'].counts
+    dropped = sum(c['dropped'] for c in counts.values())
+    assert dropped > 0 and all(c['forwarded'] > 0 for c in counts.values()), counts
+    assert values is not None, (counts, logs)
+    errors = _errors(values)
+    assert max(errors.values()) <= E_F_LIMIT, (errors, logs)
+    recorder = (tmp_path / 'recorder.log').read_text()
+    print(f'\nacross a link that lost {dropped} of {dropped + sum(c["forwarded"] for c in counts.values())} '
+          f'frames ({100 * LOSS:g} %, {1e3 * DELAY:g} ms), e_f (%): ' + ', '.join(f'{g} {e:.3f}' for g, e in errors.items()))
+    print('the recorder on the samples lost: ' + ('; '.join(line for line in recorder.splitlines()
+                                                         if 'missing sample' in line) or 'none'))

@@ -195,6 +195,10 @@ class Samples:
         Commands that found no unanswered state before them.
     pending : bool
         The last state has no command yet.
+    leading : int
+        States before the first command: the command topic came later than the state topic
+        (its publisher matched the reader later, or it started later); not counted in
+        ``unanswered``.
 
     """
 
@@ -204,6 +208,7 @@ class Samples:
     unanswered: int = 0
     extra: int = 0
     pending: bool = False
+    leading: int = 0
 
     def __len__(self) -> int:
         return len(self.t)
@@ -211,7 +216,7 @@ class Samples:
     def head(self, n: int) -> 'Samples':
         """Return the first ``n`` samples (the counts are kept)."""
         return Samples(self.t[:n], self.u[:n], self.y[:n], self.unanswered, self.extra,
-                       self.pending)
+                       self.pending, self.leading)
 
 
 #: How messages are ordered for pairing: by publish time (ties by receive time), or by receive
@@ -257,7 +262,10 @@ def pair_samples(events: Iterable[tuple[str, object]]) -> Samples:
     ``'command'`` with that of :func:`command_sample`; a value of None (a bad message) and any
     other topic are skipped.  A state followed by another state before any command (e.g. a
     re-published sample) is superseded; a second command after a state (e.g. a watchdog's safe
-    command) finds no state and is dropped.
+    command) finds no state and is dropped.  The states before the first command are counted
+    apart (``leading``): a reader matches each publisher on its own, so the command topic may
+    start later than the state topic (measured: 186 states, 1 s of a lockstep run, when the
+    controller's host discovered the recorder later than the simulator's did).
     """
     t: list[float] = []
     u: list[tuple[float, float]] = []
@@ -265,12 +273,16 @@ def pair_samples(events: Iterable[tuple[str, object]]) -> Samples:
     pending = None
     unanswered = 0
     extra = 0
+    leading = 0
     for topic, value in events:
         if value is None:
             continue
         if topic == STATE:
             if pending is not None:
-                unanswered += 1
+                if t:
+                    unanswered += 1
+                else:
+                    leading += 1
             pending = value
         elif topic == COMMAND:
             if pending is None:
@@ -282,7 +294,7 @@ def pair_samples(events: Iterable[tuple[str, object]]) -> Samples:
             pending = None
     return Samples(np.array(t, dtype=float), np.array(u, dtype=float).reshape(-1, 2),
                    np.array(y, dtype=float).reshape(-1, 2), unanswered, extra,
-                   pending is not None)
+                   pending is not None, leading)
 
 
 def bridged(samples: Samples, *, what: str = 'the record') -> tuple[Samples, Bridging]:
@@ -296,7 +308,7 @@ def bridged(samples: Samples, *, what: str = 'the record') -> tuple[Samples, Bri
     :raises InvalidRecordError: more samples missing than :func:`bridge_gaps` fills.
     """
     t, u, y, bridging = bridge_gaps(samples.t, samples.u, samples.y, what=what)
-    return Samples(t, u, y, samples.unanswered, samples.extra, samples.pending), bridging
+    return Samples(t, u, y, samples.unanswered, samples.extra, samples.pending, samples.leading), bridging
 
 
 def record_from_samples(samples: Samples, t0: float, *, what: str = 'the record',
@@ -880,6 +892,9 @@ def checked_record(samples: Samples, t0: float, *, what: str, clock: str) -> Rec
     if lost:
         warnings.warn(f'{what}: {samples.extra} command(s) found no state and {samples.unanswered} state(s) '
                       f'no command ({n} pairs, pairing by {clock} time)', stacklevel=3)
+    if samples.leading:
+        warnings.warn(f'{what}: the first {samples.leading} state(s) came before the first command (the command '
+                      'topic started later): the record starts at the first state with its command', stacklevel=3)
     try:
         record = record_from_samples(samples, t0, what=what)
     except InvalidRecordError as exc:
@@ -893,11 +908,11 @@ def checked_record(samples: Samples, t0: float, *, what: str, clock: str) -> Rec
         # shift +1: row k holds the command that answered state k + 1 (commands logged early)
         if shift == 1:
             moved = Samples(samples.t[1:], samples.u[:-1], samples.y[1:], samples.unanswered, samples.extra,
-                            samples.pending)
+                            samples.pending, samples.leading)
             how = 'each command sat beside the state before the one it answered (logged ahead of its state)'
         else:
             moved = Samples(samples.t[:-1], samples.u[1:], samples.y[:-1], samples.unanswered, samples.extra,
-                            samples.pending)
+                            samples.pending, samples.leading)
             how = 'each command sat beside the state after the one it answered'
         record = record_from_samples(moved, t0, what=what)
         warnings.warn(

@@ -25,18 +25,30 @@ not support guard conditions (the identifier's and the tuner's hand-back of a fi
 subscriptions with message info (the recorder's, which keep the serialized messages and their
 reception stamps), so those three take ``single`` only.
 
+Fast DDS: unless the environment names a profile file (``FASTRTPS_DEFAULT_PROFILES_FILE`` or
+``FASTDDS_DEFAULT_PROFILES_FILE``), the executables give Fast DDS one whose reliable writers
+send a heartbeat every :data:`HEARTBEAT_PERIOD_NS` instead of every 3 s (:func:`use_fastdds_profile`).
+A reader learns that it missed a sample from the next heartbeat, so on a link that loses packets
+every lost state or command stalled a lockstep loop for up to 3 s (measured across a link in
+user space that lost 0.5 % of the frames: relay_pid's 2 s watchdog tripped again and again, and
+its safe commands disturbed the loops).
+
 The same file is in each package (trms_sim, relay_pid, fracid_ros are installed separately);
 only the entry functions at the end differ.
 """
 
 import faulthandler
+import hashlib
 import importlib
 import os
 import signal
 import sys
+import tempfile
 import threading
 
-__all__ = ['DEFAULT_EXECUTOR', 'EXECUTORS', 'POLL_PERIOD', 'executor_choice', 'identifier', 'recorder', 'run']
+__all__ = ['identifier', 'recorder', 'tuner',  # the entry points (the rest is the same in each copy)
+           'DEFAULT_EXECUTOR', 'EXECUTORS', 'FASTDDS_PROFILE', 'HEARTBEAT_PERIOD_NS', 'POLL_PERIOD',
+           'executor_choice', 'run', 'use_fastdds_profile']
 
 #: s: the longest the executor waits before the loop looks at the stop flag again
 POLL_PERIOD = 0.1
@@ -44,6 +56,24 @@ _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 #: the executors ``--executor`` chooses from
 EXECUTORS = ('single', 'events')
 DEFAULT_EXECUTOR = 'single'
+#: ns between two heartbeats of a reliable writer (Fast DDS's default is 3 s)
+HEARTBEAT_PERIOD_NS = 50_000_000
+#: the Fast DDS profile the executables use when the environment names none
+FASTDDS_PROFILE = f'''<?xml version="1.0" encoding="UTF-8" ?>
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <data_writer profile_name="fracid_reliable_writer" is_default_profile="true">
+      <times>
+        <heartbeatPeriod>
+          <sec>0</sec>
+          <nanosec>{HEARTBEAT_PERIOD_NS}</nanosec>
+        </heartbeatPeriod>
+      </times>
+    </data_writer>
+  </profiles>
+</dds>
+'''
+_PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 
 
 class _Interrupted(BaseException):
@@ -81,6 +111,28 @@ class _StopRequest:
 def _fail(name, error):
     print(f'{name}: error: ' + ' '.join(str(error).split()), file=sys.stderr)
     return 1
+
+
+def use_fastdds_profile(environ=os.environ, directory=None):
+    """
+    Point Fast DDS at :data:`FASTDDS_PROFILE` unless ``environ`` names a profile file; return its path.
+
+    The file is written once into ``directory`` (the temporary directory by default) under a
+    name that holds its content's hash, by a rename, so processes starting together never read
+    half a file.  Returns None when the environment had a profile of its own (kept as it is).
+    """
+    if any(environ.get(name) for name in _PROFILE_VARIABLES):
+        return None
+    digest = hashlib.sha256(FASTDDS_PROFILE.encode()).hexdigest()[:12]
+    path = os.path.join(directory or tempfile.gettempdir(), f'fracid-fastdds-{digest}.xml')
+    if not os.path.exists(path):
+        partial = f'{path}.{os.getpid()}'
+        with open(partial, 'w', encoding='utf-8') as out:
+            out.write(FASTDDS_PROFILE)
+        os.replace(partial, path)
+    for name in _PROFILE_VARIABLES:
+        environ[name] = path
+    return path
 
 
 def executor_choice(argv, executors=EXECUTORS):
@@ -164,6 +216,11 @@ def _run(stop, node, name, args, executors):
     # SUBNET, or ROS_STATIC_PEERS): anyone on the DDS domain can call the nodes' services and
     # set their parameters, and these wheels have no DDS security.
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    try:
+        use_fastdds_profile()
+    except OSError as error:        # a read-only temporary directory: Fast DDS's defaults
+        print(f'{name}: the Fast DDS profile could not be written ({error}); using its defaults',
+              file=sys.stderr)
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except RuntimeError as error:   # rcl's RCLError, e.g. an unreadable --params-file

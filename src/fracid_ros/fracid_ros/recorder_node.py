@@ -381,7 +381,15 @@ class RecorderNode(Node):
         while incoming and (everything or incoming[0].taken_ns <= limit
                             or incoming[0].taken_ns > now + 1_000_000_000):  # the clock went back
             event = heapq.heappop(incoming)
-            if event.key < self._last_released and self._due('late'):
+            if event.key < self._last_released and event.topic == bag_io.STATUS:
+                # experiment_status is latched: a publisher that joins (a restarted relay_pid)
+                # delivers the status it published before this node matched it, late by design
+                if self._due('late_status'):
+                    age = (event.taken_ns - event.publish_ns) * 1e-9 if event.publish_ns else float('nan')
+                    self.get_logger().info(
+                        f'an experiment_status published {age:.3g} s before it was taken (latched, '
+                        'from a publisher that joined since): placed by its time')
+            elif event.key < self._last_released and self._due('late'):
                 self.get_logger().warning(
                     f'a {event.topic} message was taken more than reorder_delay = '
                     f'{self._values["reorder_delay"]:g} s after one it precedes: the order of '

@@ -154,7 +154,25 @@ def test_a_command_belongs_to_the_latest_state_before_it_in_log_time(tmp_path):
     np.testing.assert_array_equal(samples.t, [0.25])
     np.testing.assert_array_equal(samples.u, [[5.0, 6.0]])
     np.testing.assert_array_equal(samples.y, [[3.0, 4.0]])
-    assert (samples.unanswered, samples.extra, samples.pending) == (1, 1, True)
+    assert (samples.unanswered, samples.extra, samples.pending, samples.leading) == (0, 1, True, 1)
+    # a state superseded after the first command is unanswered, one before it is leading
+    later = bag_io.pair_samples([('state', (0.0, 1.0, 2.0)), ('command', (5.0, 6.0)), ('state', (0.25, 3.0, 4.0)),
+                                 ('state', (0.5, 1.0, 1.0)), ('command', (7.0, 8.0))])
+    np.testing.assert_array_equal(later.t, [0.0, 0.5])
+    assert (later.unanswered, later.extra, later.pending, later.leading) == (1, 0, False, 0)
+
+
+def test_states_before_the_first_command_are_left_out_with_a_warning_not_refused():
+    # The command topic matched the reader a second after the state topic (a second host's
+    # discovery): the first states have no command; the record starts at the first pair.
+    events = [('state', (0.25 * k, 0.0, 0.0)) for k in range(30)]
+    for k in range(30, 90):
+        events += [('state', (0.25 * k, 0.01 * k, -0.01 * k)), ('command', (float(k % 7 > 3), 0.5))]
+    samples = bag_io.pair_samples(events)
+    assert (len(samples), samples.leading, samples.unanswered, samples.extra) == (60, 30, 0, 0)
+    with pytest.warns(UserWarning, match="the first 30 state.s. came before the first command"):
+        record = bag_io.checked_record(samples, 10.0, what='the recording', clock='publish')
+    assert record.t[0] == 0.25 * 30 and record.t[-1] == 0.25 * 89
 
 
 def reordered_log(k_late=(12,), n=30, k0=20):
