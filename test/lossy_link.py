@@ -74,7 +74,12 @@ class UserspaceLink:
         self._fds = []
         self._threads = []
         self._stop = threading.Event()
+        self._down_until = 0.0
         self.counts = {}
+
+    def drop_all(self, seconds):
+        """Lose every frame, both ways, for the next ``seconds`` (an outage of the link)."""
+        self._down_until = time.monotonic() + float(seconds)
 
     def __enter__(self):
         try:
@@ -126,7 +131,7 @@ class UserspaceLink:
                         if exc.errno in (errno.EBADFD, errno.EIO, errno.ENODEV):
                             return
                         raise
-                    if self._random.random() < self.loss:
+                    if self._random.random() < self.loss or time.monotonic() < self._down_until:
                         counts['dropped'] += 1
                         continue
                     heapq.heappush(pending, (time.monotonic() + self.delay, sequence, frame))

@@ -45,12 +45,19 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy
 from rclpy.parameter import parameter_value_to_python
 from rcl_interfaces.msg import ParameterEvent
+from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 ns, start_at, timeout = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
 rclpy.init()
 node = Node('client', namespace=ns)
-seen = {'t': -1.0, 'model': None}
+seen = {'t': -1.0, 'model': None, 'aborted': None}
+def on_status(m):
+    s = m.status[0]
+    if s.message == 'aborted':
+        seen['aborted'] = {kv.key: kv.value for kv in s.values}.get('reason', '')
+node.create_subscription(DiagnosticArray, 'experiment_status', on_status, QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
 node.create_subscription(JointState, 'state', lambda m: seen.__setitem__('t', m.header.stamp.sec + m.header.stamp.nanosec * 1e-9),
                          QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
 node.create_subscription(ParameterEvent, 'model', lambda m: seen.__setitem__('model', m), QoSProfile(
@@ -60,6 +67,9 @@ end = time.monotonic() + timeout
 up = False
 while time.monotonic() < end and seen['model'] is None:
     rclpy.spin_once(node, timeout_sec=0.05)
+    if start is None and seen['aborted'] is not None:
+        print('aborted:', seen['aborted'], flush=True)
+        sys.exit(4)
     if not up and node.count_subscribers('state') >= 2 and node.count_publishers('command') >= 1 \
             and node.count_subscribers('dataset') >= 1:
         up = True
@@ -149,8 +159,12 @@ def _environment(tmp_path, domain):
     return env
 
 
-def _experiment(hosts, tmp_path, domain):
-    """Run the graph across the two namespaces; return (model values or None, logs)."""
+def _experiment(hosts, tmp_path, domain, during=None):
+    """
+    Run the graph across the two namespaces; return (model values or None, logs).
+
+    ``during(client_log_text)`` is called every 0.1 s while the client runs.
+    """
     env = _environment(tmp_path, domain)
     namespace = '/across'
     ros = ['--ros-args', '-r', f'__ns:={namespace}', '--params-file']
@@ -178,10 +192,11 @@ def _experiment(hosts, tmp_path, domain):
         start('client', controller, [sys.executable, '-c', CLIENT, namespace, str(START_AT), str(TIMEOUT)])
         time.sleep(2.0)     # the controller's side discovers itself before the simulator comes
         start('trms_sim', sim, [executable('trms_sim'), *ros, str(CONFIG['trms_sim']), *extra['trms_sim']])
-        try:
-            procs['client'].wait(timeout=TIMEOUT + 30.0)
-        except subprocess.TimeoutExpired:
-            pass
+        end = time.monotonic() + TIMEOUT + 30.0
+        while procs['client'].poll() is None and time.monotonic() < end:
+            if during is not None:
+                during((tmp_path / 'client.log').read_text())
+            time.sleep(0.1)
         text = (tmp_path / 'client.log').read_text()
         lines = [line for line in text.splitlines() if line.startswith('{')]
         return (json.loads(lines[-1]) if lines else None), tail()
@@ -240,3 +255,24 @@ def test_the_graph_identifies_g1_across_a_link_in_user_space_that_loses_and_dela
           f'frames ({100 * LOSS:g} %, {1e3 * DELAY:g} ms), e_f (%): ' + ', '.join(f'{g} {e:.3f}' for g, e in errors.items()))
     print('the recorder on the samples lost: ' + ('; '.join(line for line in recorder.splitlines()
                                                          if 'missing sample' in line) or 'none'))
+
+
+def test_an_outage_of_the_link_mid_experiment_aborts_it_with_the_reason_and_publishes_no_model(
+        lossy_hosts, tmp_path, ros_context):
+    # Too much lost: the link drops everything for 3 s, 5 s of wall time after the start (the
+    # relay runs for about 1 s of wall time per 100 s of sim); relay_pid's 2 s watchdog aborts.
+    link = lossy_hosts['link']
+    cut = {}
+
+    def during(client_log):
+        if 'start: True' in client_log and not cut:
+            cut['at'] = time.monotonic()
+            link.drop_all(3.0)
+    values, logs = _experiment(lossy_hosts, tmp_path, ros_context.get_domain_id(), during)
+    client = (tmp_path / 'client.log').read_text()
+    recorder = (tmp_path / 'recorder.log').read_text()
+    assert cut and values is None, (values, logs)
+    assert 'aborted: watchdog: no valid state for' in client, logs
+    assert "experiment_status became 'aborted' (watchdog: no valid state" in recorder, recorder[-2000:]
+    assert not [line for line in recorder.splitlines() if 'dataset published' in line]
+    print('\n' + next(line for line in client.splitlines() if line.startswith('aborted')))
