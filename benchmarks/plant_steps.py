@@ -1,28 +1,35 @@
 """
 Per-step CPU cost of ``LinearTitoPlant.step`` over a long run, early and late.
 
-40 000 steps of each built-in linear plant under a random piecewise-constant input (a new level
-every 400 steps): the CPU time of steps 0-20 000 and of 20 000-40 000.  Rational elements step
-by their exact recursion (constant cost); fractional ones sum their step table against the whole
-history (cost growing with the run).
+40 000 steps (``--steps``) of each built-in linear plant under a random piecewise-constant input
+(a new level every 400 steps): the CPU time per step over the first and the second half of the
+run.  Rational elements step by their exact recursion; fractional ones by an online convolution
+of their step table with the history (the last 64 lags directly, older ones by FFT blocks).
 
-    python benchmarks/plant_steps.py                      # this checkout's trms_sim
-    python benchmarks/plant_steps.py OTHER/src/trms_sim   # another checkout's, to compare
+    python benchmarks/plant_steps.py                          # this checkout's trms_sim
+    python benchmarks/plant_steps.py --checkout OTHER/src/trms_sim   # another checkout's
+    python benchmarks/plant_steps.py --steps 200000 --plants f1
 """
 
+import argparse
 import sys
 import time
 
 import numpy as np
 
-if len(sys.argv) > 1:
-    sys.path.insert(0, sys.argv[1])
+parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+parser.add_argument('--checkout', help="another checkout's src/trms_sim to time")
+parser.add_argument('--steps', type=int, default=40000)
+parser.add_argument('--plants', default='g1,g2,f1')
+args = parser.parse_args()
+if args.checkout:
+    sys.path.insert(0, args.checkout)
 from trms_sim.linear import make_plant  # noqa: E402  (after the path of the checkout to time)
 
 WINDOW = 1000      # steps per timed window
-STEPS = 40000
+STEPS = args.steps
 
-for name in ('g1', 'g2', 'f1'):
+for name in args.plants.split(','):
     plant = make_plant(name)
     rng = np.random.default_rng(0)
     u = np.zeros(2)

@@ -270,8 +270,9 @@ def test_integrator_with_nonzero_initial_input_has_no_steady_state():
 # -- cost ------------------------------------------------------------------------------------
 
 def test_step_cost_stays_small_for_long_runs():
-    # O(k) per step; ~35-45 us at k = 20000 on the development machine (2 cores).  The bound
-    # is loose so that a loaded CI machine does not fail: it catches an O(k^2) regression.
+    # O(log^2 k) amortised per step (online convolution); ~35 us at k = 20000 on the
+    # development machine (2 cores).  The bound is loose so that a loaded CI machine does not
+    # fail: it catches a regression to a growing cost.
     plant = make_plant('f1')
     plant.simulate(np.zeros((12000, 2)))  # tables ready, as in a long run
     u = random_inputs(12000, seed=4)
@@ -332,6 +333,37 @@ def test_rational_elements_step_by_their_recursion_exactly_as_the_table_sum(seed
     stepped = np.array([plant.output()] + [plant.step(row) for row in u[:-1]])
     scale = max(1.0, float(np.abs(batch).max()))
     np.testing.assert_allclose(stepped, batch, rtol=0, atol=1e-10 * scale)
+
+
+@pytest.mark.parametrize('seed', range(8))
+def test_fractional_elements_step_by_their_online_convolution_exactly_as_the_table_sum(seed):
+    # Random fractional elements (single and double poles, orders 0.3-1.9 in tenths, so that
+    # the plant can find the poles of the underdamped ones; fractional dead times), sample
+    # times, initial inputs and run lengths across many FFT block sizes: stepping (the last 64
+    # lags directly, older ones by blocks) equals the batch's exact sum.
+    rng = np.random.default_rng(100 + seed)
+    h = float(rng.choice([0.01, 0.1, 0.25, 1.0]))
+
+    def order(lo, hi):
+        return round(float(rng.uniform(lo, hi)), 1)
+
+    def element():
+        delay = float(rng.choice([0.0, rng.uniform(0, 5 * h)]))
+        gain = float(rng.uniform(-3, 3))
+        if rng.random() < 0.5:
+            return TransferElement.first_order(gain, float(rng.uniform(0.5, 50) * h), delay, order=order(0.3, 1.9))
+        l1 = order(0.3, 1.0)
+        return TransferElement((gain,), (0.0,), (float(rng.uniform(1, 40) * h), float(rng.uniform(0.5, 20) * h), 1.0),
+                               (l1 + order(0.2, 0.9), l1, 0.0), delay)
+    elements = [[element() for _ in range(2)] for _ in range(2)]
+    u0 = rng.uniform(-1, 1, 2)
+    plant = LinearTitoPlant(elements, h, initial_input=u0)
+    n = int(rng.integers(64, 9000))
+    u = np.cumsum(rng.normal(0, 0.3, (n, 2)) * (rng.random((n, 2)) < 0.05), axis=0) + u0
+    batch = plant.simulate(u)
+    stepped = np.array([plant.output()] + [plant.step(row) for row in u[:-1]])
+    scale = max(1.0, float(np.abs(batch).max()))
+    np.testing.assert_allclose(stepped, batch, rtol=0, atol=1e-11 * scale)
 
 
 def test_a_rational_plant_steps_in_constant_time_and_memory():

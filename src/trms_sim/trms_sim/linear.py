@@ -83,13 +83,14 @@ _INTEGER_ORDER_TOL = 1e-12
 _WHOLE_SAMPLE_TOL = 1e-9
 # Block length of the propagated matrix exponential on uniform grids (vectorisation only).
 _EXPM_BLOCK = 128
-# Longest single np.dot of a plant step: OpenBLAS threads dot products above 10000 elements.
-_DOT_BLOCK = 10000
 # The step-response tables of LinearTitoPlant are computed this many samples at a time, as
 # the simulation reaches their end.  A fixed chunk (instead of doubling the computed length)
 # bounds the one-off cost of the step that triggers it (~4 ms for four fractional elements)
 # which matters in a real-time loop; the storage itself still doubles (amortised O(1) copy).
 _TABLE_CHUNK = 1024
+# Lags a fractional element of LinearTitoPlant sums directly at each step; longer ones come from
+# blocks convolved by FFT (_OnlineConvolution).
+_DIRECT_LAGS = 64
 #: Default bound on |u| of LinearTitoPlant.step.  The output is a sum of input increments times
 #: step responses, so an input of magnitude U leaves a rounding error of about U * 1e-16 (times
 #: the gains) in every later output, also after the input has come back: at 1e6 that is still
@@ -772,23 +773,54 @@ def _step_table(element: TransferElement, sample_time: float, start: int,
     return element.step_response((m - shift) * sample_time)
 
 
-def _single_thread_dot(a: FloatArray, b: FloatArray) -> float:
-    """
-    ``np.dot(a, b)`` summed in blocks of at most 10000 elements.
+class _OnlineConvolution:
+    r"""
+    :math:`c[k] = \sum_{n=0}^{k} d[n]\, a[k-n]` for one new :math:`d[k]` at a time, exactly.
 
-    OpenBLAS runs a dot product on its thread pool above 10000 elements.  In a per-sample
-    loop that wakes the pool at every step: on a busy 2-core machine the first steps past
-    10000 samples took ~30 ms each (measured) instead of ~50 us, and afterwards the pool
-    threads spin between samples, taking a core from the rest of the system.  Blocks keep
-    every call single-threaded (about 2x slower per element than two warm threads).
+    The kernel :math:`a` is known ahead (a step table), the input only up to now.  Lags below
+    :math:`B` = ``direct`` are summed at each step (a dot product of length :math:`B`).  The
+    lags :math:`m \in [S, 2S)`, for :math:`S = B, 2B, 4B, \dots`, come from blocks: when the
+    input block :math:`d[jS : (j+1)S]` is complete (at :math:`k = (j+1)S - 1`), its FFT
+    convolution with :math:`a[S:2S]` is added to the outputs :math:`(j+1)S \dots (j+3)S - 2`,
+    the first of which is the next one.  Each pair :math:`(n, m)` is counted once: :math:`m`
+    lies in one range, :math:`n` in one block of it.  A step costs :math:`O(B)` plus
+    :math:`O(\log^2 k)` amortised, instead of the :math:`O(k)` of the whole dot product; a
+    block of :math:`S` samples reads the kernel up to lag :math:`2S`, so the kernel must be
+    known up to :math:`2(k+1)` at step :math:`k`.  The FFT's rounding is about
+    :math:`10^{-16}` of the sum of :math:`|d|\,|a|` (measured on F1 over 200 000 steps: 2.5e-14
+    of the output scale from the batch sum).
+
+    :meth:`value` is pure; :meth:`commit` takes the step (so a step the plant refuses leaves
+    no trace).
     """
-    n = a.shape[0]
-    if n <= _DOT_BLOCK:
-        return float(np.dot(a, b))
-    total = 0.0
-    for start in range(0, n, _DOT_BLOCK):
-        total += float(np.dot(a[start:start + _DOT_BLOCK], b[start:start + _DOT_BLOCK]))
-    return total
+
+    def __init__(self, direct: int = _DIRECT_LAGS) -> None:
+        self._direct = int(direct)
+        self._future = np.zeros(4 * self._direct)      # block contributions to outputs k...
+        self._spectra: dict[int, np.ndarray] = {}      # S -> rfft of a[S:2S] padded to 2S
+
+    def value(self, k: int, d: FloatArray, a: FloatArray) -> float:
+        """:math:`c[k]` from :math:`d[0..k]` and the kernel :math:`a` (at least ``k + 1`` long)."""
+        lags = min(self._direct, k + 1)
+        direct = float(np.dot(a[:lags], d[k - lags + 1:k + 1][::-1]))
+        return direct + (float(self._future[k]) if k < self._future.size else 0.0)
+
+    def commit(self, k: int, d: FloatArray, a: FloatArray) -> None:
+        """Step :math:`k` is taken: convolve the blocks that end at it (``a`` at least ``2(k+1)`` long)."""
+        n = k + 1
+        size = self._direct
+        while n % size == 0:
+            spectrum = self._spectra.get(size)
+            if spectrum is None:
+                spectrum = self._spectra[size] = np.fft.rfft(a[size:2 * size], 2 * size)
+            out = np.fft.irfft(np.fft.rfft(d[n - size:n], 2 * size) * spectrum, 2 * size)[:2 * size - 1]
+            end = n + out.size
+            if end > self._future.size:
+                grown = np.zeros(max(end, 2 * self._future.size))
+                grown[:self._future.size] = self._future
+                self._future = grown
+            self._future[n:end] += out
+            size *= 2
 
 
 def _zoh_increments(u: FloatArray, initial_input: FloatArray) -> FloatArray:
@@ -895,10 +927,12 @@ class LinearTitoPlant:
     with :math:`y^{\\mathrm{rest}} = G(0)\\,u_{\\mathrm{init}}` (the initial input applied
     forever in the past).  A rational element steps by its exact sampled recursion
     (:class:`_RationalRecursion`): O(1) time and memory per step, however long the run.  A
-    fractional element has an infinite memory: it sums its table
-    :math:`S_{ij}(mh - L_{ij})` against the whole history, a dot product of length :math:`k`
-    (O(k)); the tables are computed lazily, 1024 samples at a time when the simulation reaches
-    their end, so the plant runs for any number of samples.
+    fractional element has an infinite memory: its table :math:`S_{ij}(mh - L_{ij})` is
+    convolved with the whole history of increments, online (:class:`_OnlineConvolution`: the
+    last 64 lags directly, older ones by FFT blocks of doubling length), O(log^2 k) amortised
+    per step instead of a dot product of length k; its memory grows with the run (the history
+    and a table twice as long).  The tables are computed lazily, 1024 samples at a time, so
+    the plant runs for any number of samples.
 
     Fractional elements are probed at construction on a geometric grid of times from
     :math:`h/2` to :math:`10^6\\max(1, h)` s, so that a Talbot self-check failure (see
@@ -1025,10 +1059,10 @@ class LinearTitoPlant:
         self._k = 0
         self._u_previous = self._initial_input.copy()
         self._y = self._y_rest.copy()
-        # Increments are stored backwards from the end, so the newest-first history that
-        # pairs with S[1..k] is the contiguous tail self._increments[:, -k:] (for the
-        # fractional elements only: the rational ones keep their state).
+        # The input increments du[0..k] (for the fractional elements only: the rational ones
+        # keep their state), and each fractional element's convolution of its table with them.
         self._increments = np.zeros((2, _TABLE_CHUNK if self._summed else 1))
+        self._convolutions = {ij: _OnlineConvolution() for ij in self._summed}
         self._deviations = np.zeros((2, self._lag_span))     # ring: w[k] at index k % span
         if self._recursion is not None:
             self._recursion.reset()
@@ -1074,14 +1108,14 @@ class LinearTitoPlant:
             capacity = self._increments.shape[1]
             if k >= capacity:
                 grown = np.zeros((2, 2 * capacity))
-                grown[:, capacity:] = self._increments
+                grown[:, :capacity] = self._increments
                 self._increments = grown
-                capacity *= 2
-            self._increments[:, capacity - 1 - k] = u - self._u_previous
-            self._ensure_tables(k + 2)
-            history = self._increments[:, capacity - 1 - k:]  # du[k], du[k-1], ..., du[0]
+            self._increments[:, k] = u - self._u_previous
+            # the blocks that end at k read the table up to lag 2 (k + 1) + 1
+            self._ensure_tables(2 * k + 4)
             for i, j in self._summed:
-                y[i] += _single_thread_dot(self._tables[i][j][1:k + 2], history[j])
+                # y(t_{k+1}) = sum_n du[n] S((k + 1 - n) h - L): the kernel is S from lag 1
+                y[i] += self._convolutions[(i, j)].value(k, self._increments[j], self._tables[i][j][1:])
         recursion = self._recursion
         if recursion is not None:
             span = self._lag_span
@@ -1094,12 +1128,14 @@ class LinearTitoPlant:
             y += recursion.advance(w_now, w_before)
         if not (math.isfinite(y[0]) and math.isfinite(y[1])):
             if self._summed:
-                self._increments[:, self._increments.shape[1] - 1 - k] = 0.0
+                self._increments[:, k] = 0.0
             raise PlantDivergedError(
                 f'plant output became non-finite at t={(k + 1) * self._sample_time:g} s '
                 f'(step {k + 1}): {dict(zip(self._output_names, y.tolist()))}')
         if recursion is not None:
             recursion.commit()
+        for i, j in self._summed:
+            self._convolutions[(i, j)].commit(k, self._increments[j], self._tables[i][j][1:])
         self._k = k + 1
         self._u_previous = u
         self._y = y
