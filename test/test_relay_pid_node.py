@@ -38,7 +38,7 @@ from relay_pid.relay_pid_node import controller_from_parameters
 from relay_pid.relay_pid_node import PARAMETERS
 from relay_pid.relay_pid_node import RelayPidNode
 from relay_pid.relay_pid_node import SERVICE_QOS
-from relay_pid.tuning import oscillation_metrics
+from relay_pid.relay_analysis import oscillation_metrics
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray

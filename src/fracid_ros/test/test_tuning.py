@@ -15,8 +15,8 @@ from relay_pid.control import TitoRelayPid
 from relay_pid.experiment import run_relay_experiment
 from relay_pid.experiment import step_setpoint
 from relay_pid.presets import get_preset
-from relay_pid.tuning import oscillation_metrics
-from relay_pid.tuning import ultimate_from_relay
+from relay_pid.relay_analysis import oscillation_metrics
+from relay_pid.relay_analysis import ultimate_from_relay
 from trms_sim.linear import make_plant
 from trms_sim.linear import plant_spec
 

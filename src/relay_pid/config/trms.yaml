@@ -125,6 +125,9 @@
       check: true
       mode: error
       time: 5.0
+    # a tuner's trial opens with a lease > 0 (wall s) and closes with 0; not set by hand
+    trial:
+      lease: 0.0
     safety:
       watchdog_timeout: 1.0
       safe_command: [0.0, 0.0]

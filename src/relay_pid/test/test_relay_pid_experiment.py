@@ -12,7 +12,7 @@ from relay_pid.control import PidController, PidGains, Relay, TitoRelayPid
 from relay_pid.experiment import (ExperimentRecord, gaussian_noise, mixed_sinusoid,
                                   run_relay_experiment, step_setpoint)
 from relay_pid.presets import PRESETS, get_preset, make_controller, make_setpoint
-from relay_pid.tuning import oscillation_metrics
+from relay_pid.relay_analysis import oscillation_metrics
 from relay_pid_fake_plant import FopdtTitoPlant, wood_berry
 
 H = 0.05

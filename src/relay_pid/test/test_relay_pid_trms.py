@@ -12,7 +12,7 @@ import pytest
 
 from relay_pid.experiment import run_relay_experiment
 from relay_pid.presets import PRESETS, get_preset, make_controller
-from relay_pid.tuning import oscillation_metrics
+from relay_pid.relay_analysis import oscillation_metrics
 
 trms = pytest.importorskip('trms_sim.trms')
 

@@ -33,7 +33,6 @@ import math
 import numpy as np
 
 from fracid_ros.core.errors import IdentificationError
-from fracid_ros.core.record import linear_block_averages
 from fracid_ros.core.record import Record
 from fracid_ros.core.record import STAMP_JITTER_NOTE
 from fracid_ros.core.record import zoh_block_averages

@@ -1,4 +1,4 @@
-"""Tests of relay_pid.tuning: describing function, ultimate point, oscillation metrics."""
+"""Tests of relay_pid.relay_analysis: describing function, ultimate point, oscillation metrics."""
 
 import doctest
 import functools
@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-import relay_pid.tuning as tuning
 from relay_pid.control import PidController, PidGains, Relay, TitoRelayPid
+import relay_pid.relay_analysis as relay_analysis
+from relay_pid.relay_analysis import (describing_function, oscillation_metrics, relay_point,
+                                           ultimate_from_relay)
 from relay_pid.experiment import run_relay_experiment
-from relay_pid.tuning import (describing_function, oscillation_metrics, relay_point,
-                              ultimate_from_relay)
 from relay_pid_fake_plant import FopdtTitoPlant
 
 H = 0.005
@@ -22,7 +22,7 @@ K2, THETA2 = 0.5, 0.4
 
 
 def test_doctests():
-    result = doctest.testmod(tuning)
+    result = doctest.testmod(relay_analysis)
     assert result.attempted >= 3 and result.failed == 0
 
 

@@ -1,0 +1,529 @@
+r"""
+The joint design of both PIDs on the identified model, and the evaluation of a pair of PIDs.
+
+Both loops' :math:`(k_p, k_i, k_d)` and setpoint weights :math:`(b, c) \in [0, 1]^2` (the
+derivative filter ratio :math:`N` fixed; b and c only with ``setpoint_weights``) minimise
+:math:`\sum_i \mathrm{IAE}_i / |A_i|` (:math:`A_i` the step sizes) subject to
+:math:`M_{s,i} \le M_{s,\max}`, overshoot and saturation limits, closed-loop stability.  The
+weights enter only the setpoint path :math:`C_r = k_p b + k_i h/(1 - q) + c\,D(q)` of
+:math:`u = C_r r - C_y y`, so Ms (of :math:`C_y`) does not depend on them; seeded
+by the BLT settings of the model (:func:`blt`), searched by a seeded differential evolution in a
+box around the seed (a penalty for violated constraints), polished by a compass search.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from dataclasses import field
+from dataclasses import replace
+import math
+import time
+
+import numpy as np
+from scipy import optimize
+
+from fracid_ros.core.closed_loop import ClosedLoopResponse
+from fracid_ros.core.closed_loop import _LoopSolver
+from fracid_ros.core.closed_loop import simulate_loops
+from fracid_ros.core.performance import Performance
+from fracid_ros.core.performance import StepSequence
+from fracid_ros.core.performance import performance
+from fracid_ros.core.performance import performance_arrays
+from fracid_ros.core.pid import LoopSettings
+from fracid_ros.core.pid import _finite
+from fracid_ros.core.relay_reference import BltResult
+from fracid_ros.core.relay_reference import blt
+from fracid_ros.core.robustness import FrequencyData
+from fracid_ros.core.robustness import Robustness
+from fracid_ros.core.robustness import _characteristic_time
+from fracid_ros.core.robustness import _check_models
+from fracid_ros.core.robustness import _encirclements
+from fracid_ros.core.robustness import _pid_batch_response
+from fracid_ros.core.robustness import _sensitivities
+from fracid_ros.core.robustness import robustness
+from fracid_ros.core.sampled_plant import SampledPlant
+
+__all__ = ['DesignOptions', 'Evaluation', 'TuningResult', 'design', 'evaluate']
+
+
+@dataclass(frozen=True)
+class DesignOptions:
+    """
+    Options of :func:`design` and :func:`evaluate`.
+
+    Attributes
+    ----------
+    ms_max : float or (float, float)
+        Maximum sensitivity allowed per loop (each with the other closed); > 1.
+    overshoot_max : float
+        Overshoot allowed on each loop's own step (%).
+    saturation_max : float or None
+        Longest stretch an input may sit at a limit (s); None: 5 % of a step segment.
+    structure : {'pid', 'pi'}
+        Controllers designed (the derivative filter ratio N of the current PIDs is kept).
+    setpoint_weights : bool
+        Design the setpoint weights too: :math:`b \\in [0, 1]` of the proportional term and, for
+        PIDs, :math:`c \\in [0, 1]` of the derivative term (relay_pid's ranges).  They shape the
+        response to setpoints only: Ms and the response to disturbances do not depend on them, so
+        the feedback gains can go as far as Ms allows while b and c keep the overshoot down (a
+        two-degree-of-freedom PID, Åström and Hägglund 2006, ch. 3).  False (default): the running
+        b and c.
+    steps : StepSequence or None
+        The step sequence of the criterion; None: ``amplitudes`` and a segment of eight times the
+        slower paired element's characteristic time (delay + 63 % rise time).
+    amplitudes : (float, float)
+        Step sizes by loop when ``steps`` is None.
+    search_range : float
+        The search box: the seed's :math:`|k_p|` and :math:`|k_i|` divided and multiplied by it;
+        :math:`T_d = k_d/k_p` from 0 to half the seed's :math:`T_i`.
+    popsize, maxiter, seed : int
+        Differential evolution (scipy), deterministic for a seed.
+    polish : bool
+        A compass search from the best point (batched: all neighbours in one evaluation).
+    margin : float
+        Relative margin on ``ms_max`` during the search (the grid slightly under-estimates a peak).
+    reference : {'model', 'none'}
+        Compute the BLT reference on the model (ultimate points of the diagonal elements) when no
+        reference is given to :func:`design`.
+    """
+
+    ms_max: float | tuple = 1.6
+    overshoot_max: float = 20.0
+    saturation_max: float | None = None
+    structure: str = 'pid'
+    setpoint_weights: bool = False
+    steps: StepSequence | None = None
+    amplitudes: tuple = (1.0, 1.0)
+    search_range: float = 20.0
+    popsize: int = 12
+    maxiter: int = 60
+    seed: int = 0
+    polish: bool = True
+    margin: float = 0.002
+    reference: str = 'model'
+
+    def __post_init__(self) -> None:
+        limits = np.broadcast_to(np.asarray(self.ms_max, dtype=float), (2,)) if np.ndim(self.ms_max) <= 1 else None
+        if limits is None or not np.all(np.isfinite(limits)) or not np.all(limits > 1.0):
+            raise ValueError(f'ms_max must be > 1 (|S| tends to 1 at high frequency), one value or one per '
+                             f'loop; got {self.ms_max!r}')
+        if _finite('overshoot_max', self.overshoot_max) < 0:
+            raise ValueError(f'overshoot_max must be >= 0 (%); got {self.overshoot_max!r}')
+        if self.saturation_max is not None and _finite('saturation_max', self.saturation_max) < 0:
+            raise ValueError(f'saturation_max must be >= 0 (s); got {self.saturation_max!r}')
+        if self.structure not in ('pid', 'pi'):
+            raise ValueError(f"structure must be 'pid' or 'pi'; got {self.structure!r}")
+        if not _finite('search_range', self.search_range) > 1.0:
+            raise ValueError(f'search_range must be > 1; got {self.search_range!r}')
+        if self.reference not in ('model', 'none'):
+            raise ValueError(f"reference must be 'model' or 'none'; got {self.reference!r}")
+        if int(self.popsize) < 4 or int(self.maxiter) < 1:
+            raise ValueError(f'popsize must be >= 4 and maxiter >= 1; got {self.popsize}, {self.maxiter}')
+
+    @property
+    def ms_limits(self) -> tuple:
+        """``ms_max`` per loop."""
+        return tuple(float(v) for v in np.broadcast_to(np.asarray(self.ms_max, dtype=float), (2,)))
+
+    def step_sequence(self, models, pairing=((0, 0), (1, 1))) -> StepSequence:
+        """The steps of the criterion (``steps``, or the default from the paired elements)."""
+        if self.steps is not None:
+            return self.steps
+        models = _check_models(models)
+        slow = max(_characteristic_time(models[f'g{m + 1}{a + 1}']) for m, a in pairing)
+        return StepSequence(tuple(self.amplitudes), 8.0 * slow)
+
+    def saturation_limit(self, steps: StepSequence) -> float:
+        return 0.05 * steps.segment if self.saturation_max is None else float(self.saturation_max)
+
+
+@dataclass(frozen=True, eq=False)
+class Evaluation:
+    """One pair of PIDs on the model: robustness, performance, whether the constraints hold and why not."""
+
+    pids: tuple
+    robustness: Robustness
+    performance: Performance
+    feasible: bool
+    reasons: tuple
+    response: ClosedLoopResponse = field(repr=False)
+
+    def to_dict(self) -> dict:
+        return {'pids': [p.as_dict() for p in self.pids], 'robustness': self.robustness.to_dict(),
+                'performance': self.performance.to_dict(), 'iae_total': self.performance.iae_total,
+                'feasible': self.feasible, 'reasons': list(self.reasons)}
+
+
+def _reasons(rob: Robustness, perf: Performance, options: DesignOptions, steps: StepSequence) -> tuple:
+    out = []
+    if not rob.stable:
+        out.append(f'closed loop unstable ({rob.unstable_poles} poles outside the unit circle by the '
+                   f'generalised Nyquist criterion)')
+    if not perf.finite:
+        out.append('the simulated closed loop diverges')
+    for i in range(2):
+        if rob.ms[i] > options.ms_limits[i]:
+            out.append(f'loop {i + 1}: Ms = {rob.ms[i]:.3f} > {options.ms_limits[i]:.4g}')
+        if perf.overshoot[i] > options.overshoot_max:
+            out.append(f'loop {i + 1}: overshoot {perf.overshoot[i]:.1f} % > {options.overshoot_max:g} %')
+        lim = options.saturation_limit(steps)
+        if perf.saturation_run[i] > lim:
+            out.append(f'loop {i + 1}: input at its limit for {perf.saturation_run[i]:.3g} s on end '
+                       f'(> {lim:.3g} s)')
+    return tuple(out)
+
+
+def evaluate(models, loops: LoopSettings, pids=None, options: DesignOptions | None = None,
+             plant: SampledPlant | None = None, data: FrequencyData | None = None) -> Evaluation:
+    """
+    Robustness and step-sequence performance of ``pids`` (default ``loops.pids``) on the model.
+
+    ``plant`` and ``data`` are the sampled plant and frequency grid, built when not given.
+    """
+    options = options or DesignOptions()
+    models = _check_models(models)
+    loops = loops if pids is None else loops.with_pids(pids)
+    steps = options.step_sequence(models, loops.pairing)
+    r = steps.setpoints(loops.sample_time)
+    if plant is None or plant.samples < r.shape[1]:
+        plant = SampledPlant.from_models(models, loops.sample_time, r.shape[1])
+    rob = robustness(models, loops, data)
+    # the series solves assume a stable loop; an unstable one is simulated as it diverges
+    resp = simulate_loops(plant, loops, r, method='auto' if rob.stable else 'stepwise')
+    perf = performance(resp, steps, loops)
+    reasons = _reasons(rob, perf, options, steps)
+    return Evaluation(loops.pids, rob, perf, not reasons, reasons, resp)
+
+
+@dataclass(frozen=True, eq=False)
+class TuningResult:
+    """
+    Result of :func:`design`.
+
+    ``old``, ``new`` and ``reference`` (the BLT settings, or None) are :class:`Evaluation` on the
+    model; ``ok`` is True when the new PIDs meet every constraint (``reasons`` say why not);
+    ``notes`` say what else the design met (a reference that could not be computed, a model that
+    contradicts the running loops);
+    ``improvement`` is :math:`1 - \\mathrm{IAE}_{new} / \\mathrm{IAE}_{old}` of the normalised
+    totals (NaN when the old loops are unstable).
+    """
+
+    new: Evaluation
+    old: Evaluation
+    reference: Evaluation | None
+    blt: BltResult | None
+    steps: StepSequence
+    options: DesignOptions
+    ok: bool
+    reasons: tuple
+    evaluations: int
+    elapsed: float
+    notes: tuple = ()
+
+    @property
+    def pids(self) -> tuple:
+        return self.new.pids
+
+    @property
+    def improvement(self) -> float:
+        a = _objective_value(self.old.performance, self.steps)
+        b = _objective_value(self.new.performance, self.steps)
+        return float(1.0 - b / a) if math.isfinite(a) and a > 0 else float('nan')
+
+    def to_dict(self) -> dict:
+        o = self.options
+        return {
+            'ok': self.ok, 'reasons': list(self.reasons), 'notes': list(self.notes),
+            'new': self.new.to_dict(), 'old': self.old.to_dict(),
+            'reference': None if self.reference is None else {**self.reference.to_dict(), 'blt': self.blt.to_dict()},
+            'improvement': self.improvement, 'steps': self.steps.to_dict(),
+            'options': {'ms_max': list(o.ms_limits), 'overshoot_max': o.overshoot_max,
+                        'saturation_max': o.saturation_limit(self.steps), 'structure': o.structure,
+                        'search_range': o.search_range, 'popsize': o.popsize, 'maxiter': o.maxiter, 'seed': o.seed},
+            'evaluations': self.evaluations, 'elapsed_s': self.elapsed,
+        }
+
+
+def _objective_value(perf: Performance, steps: StepSequence) -> float:
+    return float(sum(v / abs(a) for v, a in zip(perf.iae, steps.amplitudes)))
+
+
+class _Problem:
+    """Batch objective of the search: x (d, B) -> penalised normalised IAE (B,)."""
+
+    def __init__(self, models, loops, options, steps, plant, data, seed_pids):
+        self.loops = loops
+        self.options = options
+        self.steps = steps
+        self.data = data
+        self.h = loops.sample_time
+        self.r = steps.setpoints(self.h)
+        self.solver = _LoopSolver(plant.loop_order(loops.pairing)[:, :, :self.r.shape[1]], loops, self.r)
+        self.sign = np.array([math.copysign(1.0, p.kp) for p in seed_pids])
+        kp = np.array([abs(p.kp) for p in seed_pids])
+        ki = np.array([abs(p.ki) for p in seed_pids])
+        ti = kp / ki
+        span = math.log10(options.search_range)
+        self.with_d = options.structure == 'pid'
+        self.with_weights = bool(options.setpoint_weights)
+        # The box spans the seed and, when its signs agree, the running gains, each widened by
+        # search_range: a reference that the model makes very slow (the TRMS yaw: BLT's ki is
+        # 1/1500 of the running one) must not shut the search out of the gains that work.
+        running = [p for p in loops.pids]
+        bounds = []
+        for i in range(2):
+            kps, kis, tds = [kp[i]], [ki[i]], [0.5 * ti[i]]
+            old = running[i]
+            if old.kp * self.sign[i] > 0 and old.ki * self.sign[i] > 0:
+                kps.append(abs(old.kp))
+                kis.append(abs(old.ki))
+                tds.append(abs(old.kp / old.ki) * 0.5)
+                if old.kd * self.sign[i] > 0:
+                    tds.append(1.5 * abs(old.kd / old.kp))
+            bounds += [(math.log10(min(kps)) - span, math.log10(max(kps)) + span),
+                       (math.log10(min(kis)) - span, math.log10(max(kis)) + span)]
+            if self.with_d:
+                bounds.append((0.0, max(tds)))
+            if self.with_weights:
+                bounds += [(0.0, 1.0)] * (2 if self.with_d else 1)
+        self.bounds = bounds
+        self.law = loops.pids
+        self.ms_limit = np.array(options.ms_limits) * (1.0 - options.margin)
+        self.sat_limit = options.saturation_limit(steps)
+        self.scale = 1.0
+        self.evaluations = 0
+        self.integrators = 2
+
+    @property
+    def dim(self) -> int:
+        return len(self.bounds)
+
+    @property
+    def per_loop(self) -> int:
+        """Search coordinates per loop: log kp, log ki[, Td][, b[, c]]."""
+        gains = 3 if self.with_d else 2
+        return gains + ((2 if self.with_d else 1) if self.with_weights else 0)
+
+    def gains(self, x: np.ndarray):
+        """(kp, ki, kd) arrays (2, B) from x (d, B)."""
+        x = np.atleast_2d(np.asarray(x, dtype=float).T).T if np.ndim(x) == 1 else np.asarray(x, dtype=float)
+        per = self.per_loop
+        kp = np.stack([self.sign[i] * 10.0 ** x[per * i] for i in range(2)])
+        ki = np.stack([self.sign[i] * 10.0 ** x[per * i + 1] for i in range(2)])
+        kd = np.stack([kp[i] * x[per * i + 2] for i in range(2)]) if self.with_d else np.zeros_like(kp)
+        return kp, ki, kd
+
+    def weights(self, x: np.ndarray):
+        """(b, c) arrays (2, B) from x (d, B): the searched weights, or the running ones."""
+        x = np.asarray(x, dtype=float)
+        shape = (2, x.shape[1])
+        if not self.with_weights:
+            return (np.array([[p.b] for p in self.law]) * np.ones(shape),
+                    np.array([[p.c] for p in self.law]) * np.ones(shape))
+        per, first = self.per_loop, 3 if self.with_d else 2
+        b = np.stack([x[per * i + first] for i in range(2)])
+        c = np.stack([x[per * i + first + 1] for i in range(2)]) if self.with_d else \
+            np.array([[p.c] for p in self.law]) * np.ones(shape)
+        return b, c
+
+    def pids(self, x) -> tuple:
+        x = np.asarray(x, dtype=float)[:, None]
+        kp, ki, kd = self.gains(x)
+        b, c = self.weights(x)
+        return tuple(replace(self.law[i].with_gains(kp[i, 0], ki[i, 0], kd[i, 0]), b=float(b[i, 0]),
+                             c=float(c[i, 0])) for i in range(2))
+
+    def x_of(self, pids) -> np.ndarray | None:
+        """The search point of ``pids`` (None when the signs differ or a gain is zero)."""
+        x = []
+        for i, p in enumerate(pids):
+            if p.kp * self.sign[i] <= 0 or p.ki * self.sign[i] <= 0:
+                return None
+            x += [math.log10(abs(p.kp)), math.log10(abs(p.ki))]
+            if self.with_d:
+                x.append(p.kd / p.kp)
+            if self.with_weights:
+                x += [p.b, p.c] if self.with_d else [p.b]
+        lo = np.array([b[0] for b in self.bounds])
+        hi = np.array([b[1] for b in self.bounds])
+        return np.clip(np.array(x), lo, hi)
+
+    def arrays(self, kp, ki, kd, b=None, c=None) -> dict:
+        b = np.array([[p.b] for p in self.law]) * np.ones_like(kp) if b is None else b
+        c = np.array([[p.c] for p in self.law]) * np.ones_like(kp) if c is None else c
+        n = np.array([[p.n] for p in self.law])
+        tf = np.where(kd != 0, np.abs(kd / (kp * n)), 0.0)
+        tt_fixed = np.array([[np.nan if p.tt is None else p.tt] for p in self.law]) * np.ones_like(kp)
+        with np.errstate(divide='ignore', invalid='ignore'):
+            ti = np.abs(kp / ki)
+            rule = np.where(kd != 0, np.sqrt(ti * np.abs(kd / kp)), ti)
+        tt = np.where(np.isfinite(tt_fixed), tt_fixed, rule)
+        return {'kp': kp, 'ki': ki, 'kd': kd, 'b': b, 'c': c, 'tf': tf, 'tt': tt}
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.ndim == 1:
+            return self(x[:, None])[0]
+        kp, ki, kd = self.gains(x)
+        batch = x.shape[1]
+        self.evaluations += batch
+        g = self.arrays(kp, ki, kd, *self.weights(x))
+        c1 = _pid_batch_response(kp[0], ki[0], kd[0], g['tf'][0], self.data.w, self.h)
+        c2 = _pid_batch_response(kp[1], ki[1], kd[1], g['tf'][1], self.data.w, self.h)
+        s1, s2, det = _sensitivities(self.data.g, c1, c2)
+        ms = np.stack([np.nanmax(s1, axis=-1), np.nanmax(s2, axis=-1)], axis=-1)
+        z = _encirclements(det, self.integrators)
+        stable = (np.abs(z) < 0.25) & np.all(np.isfinite(ms), axis=-1)
+        f = np.full(batch, 1e3)
+        v_ms = np.sum(np.maximum(ms - self.ms_limit, 0.0) / (self.ms_limit - 1.0), axis=-1)
+        # far beyond the limit: the penalty alone decides, no simulation
+        run = stable & (v_ms < 1.0)
+        f[stable & ~run] = 100.0 + v_ms[stable & ~run]
+        if np.any(run):
+            gs = {k: v[:, run] for k, v in g.items()}
+            u, y, _ = self.solver.solve(gs)
+            resp = ClosedLoopResponse(np.arange(self.r.shape[1]) * self.h, self.r, y, u, None)
+            a = performance_arrays(resp, self.steps, self.loops)
+            amps = np.abs(np.array(self.steps.amplitudes))
+            j = np.sum(a['iae'] / amps, axis=-1) / self.scale
+            v = v_ms[run] + np.sum(np.maximum(a['overshoot'] - self.options.overshoot_max, 0.0), axis=-1) \
+                / max(self.options.overshoot_max, 5.0) \
+                + np.sum(np.maximum(a['saturation_run'] - self.sat_limit, 0.0), axis=-1) / self.steps.segment
+            val = j + np.where(v > 0, 1.0 + 10.0 * v, 0.0)
+            f[run] = np.where(a['finite'] & np.isfinite(val), val, 1e3)
+        return f
+
+
+def design(models, loops: LoopSettings, options: DesignOptions | None = None,
+           reference: BltResult | None = None, plant: SampledPlant | None = None,
+           data: FrequencyData | None = None) -> TuningResult:
+    """
+    Design both loops' PIDs jointly on the identified model (module docstring, *The design*).
+
+    Parameters
+    ----------
+    models : dict
+        ``g11`` ... ``g22`` (FractionalModel), deviation model around the operating point.
+    loops : LoopSettings
+        The loops as they run now (their PIDs are the "old" gains; their law, N, b, c are kept).
+    options : DesignOptions, optional
+    reference : BltResult, optional
+        The BLT settings to compare with (e.g. from the relay record); default: :func:`blt` on the
+        model (``options.reference == 'model'``).
+    plant, data : SampledPlant, FrequencyData, optional
+        The sampled plant and its frequency grid (built from ``models`` when not given): another
+        description of the same plant, e.g. an exact linearisation, whose ``models`` then only
+        need ``frequency_response``, ``static_gain`` and ``delay`` (and ``options.steps`` and a
+        ``reference`` are needed, which are otherwise derived from the fractional elements).
+
+    Returns
+    -------
+    TuningResult
+    """
+    started = time.perf_counter()
+    options = options or DesignOptions()
+    models = _check_models(models)
+    steps = options.step_sequence(models, loops.pairing)
+    h = loops.sample_time
+    n = steps.indices(h)[2]
+    if plant is None:
+        plant = SampledPlant.from_models(models, h, n)
+    elif plant.samples < n or plant.h != h:
+        raise ValueError(f'the given plant holds {plant.samples} pulse samples at h = {plant.h:g} s; the step '
+                         f'sequence needs {n} at the loops\' h = {h:g} s')
+    if data is None:
+        data = FrequencyData.build(models, loops.pairing, h)
+    notes = []
+    if reference is None and options.reference == 'model':
+        try:
+            reference = blt(models, loops, kind='pi', data=data)
+        except ValueError as exc:
+            notes.append(f'no BLT reference: {exc}')
+    ref_eval = evaluate(models, loops, reference.pids, options, plant, data) if reference is not None else None
+    old_eval = evaluate(models, loops, None, options, plant, data)
+    if not old_eval.robustness.stable:
+        notes.append('the running gains are unstable on the model: the model does not describe the loops as '
+                     'they run, or they are unstable')
+    # The seed: the BLT PI (or the given reference), Td = 0; else SIMC rules on each paired element.
+    seed_pids = reference.pids if reference is not None else _simc_seed(models, loops)
+    problem = _Problem(models, loops, options, steps, plant, data, seed_pids)
+    x_seed = problem.x_of(seed_pids)
+    problem.scale = 1.0
+    f_seed = float(problem(x_seed))
+    problem.scale = f_seed if math.isfinite(f_seed) and f_seed < 100 else 1.0
+    dim = problem.dim
+    pop = int(options.popsize) * dim
+    sampler = __import__('scipy.stats', fromlist=['qmc']).qmc.LatinHypercube(d=dim, seed=options.seed)
+    lo = np.array([b[0] for b in problem.bounds])
+    hi = np.array([b[1] for b in problem.bounds])
+    init = lo + sampler.random(pop) * (hi - lo)
+    init[0] = x_seed
+    x_old = problem.x_of(loops.pids)
+    if x_old is not None:
+        init[1] = x_old
+    with np.errstate(all='ignore'):
+        res = optimize.differential_evolution(
+            problem, problem.bounds, init=init, seed=options.seed, maxiter=int(options.maxiter), tol=1e-4,
+            atol=0.0, mutation=(0.5, 1.0), recombination=0.7, polish=False, vectorized=True, updating='deferred')
+        x_best, f_best = res.x, float(res.fun)
+        if f_seed < f_best:
+            x_best, f_best = x_seed, f_seed
+        if options.polish:
+            x_best, f_best = _compass(problem, x_best, f_best, lo, hi)
+    pids = problem.pids(x_best)
+    new_eval = evaluate(models, loops, pids, options, plant, data)
+    # The refined peaks may sit a little above the grid's: back off the gains until they hold.
+    for _ in range(60):
+        if all(m <= lim for m, lim in zip(new_eval.robustness.ms, options.ms_limits)) \
+                or not new_eval.robustness.stable:
+            break
+        pids = tuple(p.with_gains(0.995 * p.kp, 0.995 * p.ki, 0.995 * p.kd) for p in pids)
+        new_eval = evaluate(models, loops, pids, options, plant, data)
+    return TuningResult(new_eval, old_eval, ref_eval, reference, steps, options, new_eval.feasible,
+                        new_eval.reasons, problem.evaluations, time.perf_counter() - started, tuple(notes))
+
+
+def _compass(problem, x: np.ndarray, fx: float, lo: np.ndarray, hi: np.ndarray, iterations: int = 60):
+    """
+    Batched compass search: all 2d neighbours :math:`x \\pm \\delta_i e_i` in one call; move to the best
+    improvement, halve :math:`\\delta` when there is none, stop below 1e-3 of the box.
+    """
+    delta = 0.05 * (hi - lo)
+    dim = x.size
+    for _ in range(iterations):
+        if np.all(delta < 1e-3 * (hi - lo)):
+            break
+        cand = np.repeat(x[:, None], 2 * dim, axis=1)
+        cand[np.arange(dim), np.arange(dim)] += delta
+        cand[np.arange(dim), dim + np.arange(dim)] -= delta
+        cand = np.clip(cand, lo[:, None], hi[:, None])
+        f = problem(cand)
+        k = int(np.argmin(f))
+        if f[k] < fx - 1e-12 * abs(fx):
+            x, fx = cand[:, k].copy(), float(f[k])
+        else:
+            delta = 0.5 * delta
+    return x, fx
+
+
+def _simc_seed(models, loops: LoopSettings) -> tuple:
+    """
+    SIMC PI settings (Skogestad 2003) of each paired element seen as first order plus delay.
+
+    :math:`K` the static gain, :math:`\\theta` the delay, :math:`T` the 63 % rise time after it,
+    :math:`\\tau_c = \\max(\\theta, T/4, 2h)`: :math:`k_p = T / (|K| (\\tau_c + \\theta))`,
+    :math:`T_i = \\min(T, 4(\\tau_c + \\theta))`; the sign is the running controller's.
+    """
+    out = []
+    for (m, a), pid in zip(loops.pairing, loops.pids):
+        g = models[f'g{m + 1}{a + 1}']
+        k = abs(g.static_gain())
+        if not (math.isfinite(k) and k > 0):
+            k = 1.0
+        theta = g.delay
+        lag = max(_characteristic_time(g) - theta, loops.sample_time)
+        tc = max(theta, 0.25 * lag, 2.0 * loops.sample_time)
+        sign = math.copysign(1.0, pid.kp if pid.kp else g.static_gain())
+        kp = sign * lag / (k * (tc + theta))
+        out.append(pid.with_gains(kp, kp / min(lag, 4.0 * (tc + theta)), 0.0))
+    return tuple(out)

@@ -1,0 +1,308 @@
+r"""
+Frequency responses of the sampled loops, and their robustness: Ms per loop and closed-loop stability.
+
+Loop :math:`i` measures :math:`y_{m_i}` and drives :math:`u_{a_i}`; :math:`\tilde G_{ij} =
+G_{m_i a_j}` is the plant in loop order.  The sampled plant seen by the digital controller
+(zero-order hold, output sampled at :math:`t_k`, input applied at :math:`t_k`) is
+
+.. math::
+
+    G_d(e^{j\omega h}) = \sum_{k=-K}^{K} G(j\omega_k)\,
+        \frac{1 - e^{-j\omega h}}{j\omega_k h},\qquad \omega_k = \omega + k\,\frac{2\pi}{h},
+
+exact as :math:`K \to \infty` (Richardson-extrapolated from :math:`K` = 32 and 64); the :math:`k = 0`
+term alone is the usual hold approximation
+:math:`G(j\omega)\,\mathrm{sinc}(\omega h / 2)\,e^{-j\omega h/2}` and the alias terms correct it
+near the Nyquist frequency.  With :math:`C = \mathrm{diag}(c_1, c_2)` the effective open loop of
+loop :math:`i` with the other loop closed is
+
+.. math::
+
+    L_i^{\mathrm{eff}} = c_i\Bigl(\tilde g_{ii} - \frac{\tilde g_{ij}\tilde g_{ji} c_j}
+        {1 + c_j \tilde g_{jj}}\Bigr),\qquad
+    S_i = \frac{1}{1 + L_i^{\mathrm{eff}}} = \frac{1 + c_j \tilde g_{jj}}{\det(I + \tilde G C)},
+
+which is the diagonal element of the output sensitivity :math:`(I + \tilde G C)^{-1}`; the
+robustness measure of each loop is :math:`M_{s,i} = \max_\omega |S_i(j\omega)|`
+(Astrom and Hagglund, *Advanced PID Control*, 2006, ch. 4: :math:`1/M_s` is the shortest distance
+from the Nyquist curve to -1) on a dense logarithmic grid up to the Nyquist frequency, refined
+around the peak.  Closed-loop stability is the generalised Nyquist criterion on the return
+difference :math:`F = \det(I + \tilde G C)`: with stable elements and :math:`n` integrating
+loops, the number of closed-loop poles outside the unit circle is
+:math:`Z = n/2 - \Delta/\pi`, :math:`\Delta` the change of :math:`\arg F` from
+:math:`\omega \to 0^+` to the Nyquist frequency (the indentation around :math:`z = 1` contributes
+:math:`-n\pi`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from dataclasses import replace
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy import optimize
+
+from fracid_ros.core.models import model_kernel
+from fracid_ros.core.pid import LoopSettings
+from fracid_ros.core.pid import PidSettings
+
+__all__ = ['ALIAS_TERMS', 'ELEMENTS', 'FrequencyData', 'Robustness', 'frequency_grid', 'lcm_max',
+           'pid_frequency_response', 'robustness', 'sampled_frequency_response']
+
+ELEMENTS = ('g11', 'g12', 'g21', 'g22')
+#: Alias terms K of the sampled frequency response on each side of the base band (Richardson with 2K).
+ALIAS_TERMS = 32
+
+
+def _element(models, name: str):
+    try:
+        return models[name]
+    except (KeyError, TypeError):
+        raise ValueError(f'models must hold the four elements {ELEMENTS}; {name!r} is missing') from None
+
+
+def _check_models(models) -> dict:
+    out = {}
+    for name in ELEMENTS:
+        m = _element(models, name)
+        if not hasattr(m, 'frequency_response'):
+            raise ValueError(f'{name} must be a FractionalModel; got {type(m).__name__}')
+        out[name] = m
+    return out
+
+
+def pid_frequency_response(pid: PidSettings, w: ArrayLike, h: float) -> np.ndarray:
+    """
+    Feedback part :math:`C` of the PID at the frequencies ``w`` (rad/s).
+
+    ``h > 0``: the discrete law at :math:`q = e^{-j\\omega h}`,
+    :math:`C = k_p + k_i h/(1 - q) + k_d (1 - q)/(T_f + h - T_f q)`.  ``h = 0``: the continuous
+    :math:`k_p + k_i/(j\\omega) + k_d j\\omega / (T_f j\\omega + 1)`.
+    """
+    w = np.asarray(w, dtype=float)
+    tf = pid.filter_time()
+    with np.errstate(divide='ignore', invalid='ignore'):
+        if h == 0:
+            s = 1j * w
+            return pid.kp + pid.ki / s + pid.kd * s / (tf * s + 1.0)
+        q = np.exp(-1j * w * h)
+        return pid.kp + pid.ki * h / (1.0 - q) + pid.kd * (1.0 - q) / (tf + h - tf * q)
+
+
+def _pid_batch_response(kp, ki, kd, tf, w: np.ndarray, h: float) -> np.ndarray:
+    """(B, nw) feedback responses of a batch of discrete (h > 0) or continuous (h = 0) PIDs."""
+    kp, ki, kd, tf = (np.asarray(v, dtype=float)[..., None] for v in (kp, ki, kd, tf))
+    if h == 0:
+        s = 1j * w
+        return kp + ki / s + kd * s / (tf * s + 1.0)
+    q = np.exp(-1j * w * h)
+    return kp + ki * h / (1.0 - q) + kd * (1.0 - q) / (tf + h - tf * q)
+
+
+def sampled_frequency_response(model, w: ArrayLike, h: float, aliases: int = ALIAS_TERMS) -> np.ndarray:
+    """
+    :math:`G_d(e^{j\\omega h})` of ``model`` behind a zero-order hold, sampled at ``h``.
+
+    The alias sum of the module docstring: its partial sums :math:`S_K` converge as :math:`1/K`
+    (terms fall as :math:`k^{-2}` for a first-order element), so the value is the Richardson
+    extrapolation :math:`2 S_{2K} - S_K` with :math:`K` = ``aliases`` (measured on G1 against the
+    exact ZOH pulse response: 5e-5 relative at the Nyquist frequency, 1e-6 at 1 rad/s, against
+    6e-3 and 1e-4 for :math:`S_{32}`); ``aliases = 0`` is the hold approximation alone; ``h = 0``
+    returns the continuous :math:`G(j\\omega)`.
+    """
+    w = np.asarray(w, dtype=float)
+    if h == 0:
+        return model.frequency_response(w)
+    ws = 2.0 * math.pi / h
+    k = np.arange(-2 * aliases, 2 * aliases + 1, dtype=float)
+    wk = w[..., None] + k * ws
+    with np.errstate(divide='ignore', invalid='ignore'):
+        hold = (1.0 - np.exp(-1j * w * h))[..., None] / (1j * wk * h)
+        terms = model.frequency_response(wk) * hold
+    # the k = 0 term at w = 0 is G(0) (the hold is 1 there)
+    terms = np.where(np.isfinite(terms), terms, 0.0)
+    out = np.sum(terms, axis=-1)
+    if aliases:
+        out = 2.0 * out - np.sum(terms[..., aliases:3 * aliases + 1], axis=-1)
+    if np.any(w == 0):
+        out = np.where(w == 0, model.frequency_response(np.zeros_like(w)), out)
+    return out
+
+
+def _characteristic_time(model) -> float:
+    """Delay plus the 63 % rise time of the delay-free step response (s), from its kernel."""
+    k0 = model.static_gain()
+    if not math.isfinite(k0) or k0 == 0:
+        return max(model.delay, 1.0)
+    a = dict(zip(model.den_orders, model.den_coefficients))
+    lead = model.den_orders[0]
+    guess = (abs(model.den_coefficients[0] / a.get(0.0, model.den_coefficients[-1]))) ** (1.0 / lead) \
+        if lead > 0 else 1.0
+    span = 8.0 * max(guess, 1e-6)
+    free = replace(model, delay=0.0)
+    for _ in range(12):
+        g = model_kernel(free, 1024, span / 1024)
+        step = np.cumsum(g) / k0
+        hit = np.flatnonzero(step >= 1.0 - math.exp(-1.0))
+        if hit.size:
+            return model.delay + (hit[0] + 0.5) * span / 1024
+        span *= 4.0
+    return model.delay + span
+
+
+def frequency_grid(models, h: float, points: int = 1500) -> np.ndarray:
+    """
+    Logarithmic grid from 1e-3 / (slowest characteristic time) to the Nyquist frequency.
+
+    ``h = 0``: to 1e3 / (fastest characteristic time) instead.
+    """
+    models = _check_models(models)
+    times = [_characteristic_time(models[n]) for n in ('g11', 'g22')]
+    lo = 1e-3 / max(times)
+    hi = math.pi / h if h > 0 else 1e3 / max(min(times), 1e-9)
+    return np.logspace(math.log10(lo), math.log10(hi), points)
+
+
+def _loop_order(models, pairing) -> list:
+    """Elements in loop order: ``[[g~11, g~12], [g~21, g~22]]`` with g~ij = G[m_i][a_j]."""
+    return [[models[f'g{pairing[i][0] + 1}{pairing[j][1] + 1}'] for j in range(2)] for i in range(2)]
+
+
+@dataclass(frozen=True, eq=False)
+class FrequencyData:
+    """Sampled plant in loop order on a frequency grid (computed once per model)."""
+
+    w: np.ndarray
+    g: np.ndarray            # (2, 2, nw), loop order
+    h: float
+
+    @classmethod
+    def build(cls, models, pairing, h: float, w: ArrayLike | None = None, aliases: int = ALIAS_TERMS):
+        models = _check_models(models)
+        w = frequency_grid(models, h) if w is None else np.asarray(w, dtype=float)
+        elements = _loop_order(models, pairing)
+        g = np.array([[sampled_frequency_response(elements[i][j], w, h, aliases) for j in range(2)]
+                      for i in range(2)])
+        return cls(w, g, h)
+
+
+def _sensitivities(g: np.ndarray, c1: np.ndarray, c2: np.ndarray):
+    """|S_1|, |S_2| and det(I + G C) for controller responses c1, c2 of shape (B, nw)."""
+    m11 = 1.0 + g[0, 0] * c1
+    m22 = 1.0 + g[1, 1] * c2
+    det = m11 * m22 - g[0, 1] * g[1, 0] * c1 * c2
+    with np.errstate(divide='ignore', invalid='ignore'):
+        s1 = np.abs(m22 / det)
+        s2 = np.abs(m11 / det)
+    return s1, s2, det
+
+
+def _encirclements(det: np.ndarray, integrators) -> np.ndarray:
+    """Closed-loop poles outside the stability region, Z = n/2 - Delta/pi (module docstring)."""
+    phase = np.unwrap(np.angle(det), axis=-1)
+    delta = phase[..., -1] - phase[..., 0]
+    return np.asarray(integrators, dtype=float) / 2.0 - delta / math.pi
+
+
+@dataclass(frozen=True)
+class Robustness:
+    """
+    Frequency-domain robustness of the two loops.
+
+    ``ms`` and ``w_peak`` by loop (each with the other loop closed); ``stable`` from the
+    generalised Nyquist criterion; ``unstable_poles`` the count it gives (rounded);
+    ``ms_mimo`` the peak of the largest singular value of :math:`(I + \\tilde G C)^{-1}`.
+    """
+
+    ms: tuple
+    w_peak: tuple
+    stable: bool
+    unstable_poles: int
+    ms_mimo: float
+
+    def to_dict(self) -> dict:
+        return {'ms': list(self.ms), 'w_peak': list(self.w_peak), 'stable': self.stable,
+                'unstable_poles': self.unstable_poles, 'ms_mimo': self.ms_mimo}
+
+
+def _point_response(models, pairing, h, w, aliases=ALIAS_TERMS):
+    elements = _loop_order(models, pairing)
+    return np.array([[sampled_frequency_response(elements[i][j], np.atleast_1d(w), h, aliases)
+                      for j in range(2)] for i in range(2)])
+
+
+def robustness(models, loops: LoopSettings, data: FrequencyData | None = None, refine: bool = True,
+               continuous: bool = False) -> Robustness:
+    """
+    Maximum sensitivity of each loop with the other closed, and closed-loop stability.
+
+    Parameters
+    ----------
+    models : dict
+        ``g11`` ... ``g22`` (:class:`~fracid_ros.core.models.FractionalModel`).
+    loops : LoopSettings
+    data : FrequencyData, optional
+        A precomputed grid (:meth:`FrequencyData.build`); built when None.
+    refine : bool
+        Refine each peak by a bounded scalar search between the grid neighbours.
+    continuous : bool
+        Analyse the continuous loop (no hold, continuous PID) instead of the sampled one.
+    """
+    models = _check_models(models)
+    h = 0.0 if continuous else loops.sample_time
+    if data is None:
+        data = FrequencyData.build(models, loops.pairing, h)
+    p1, p2 = loops.pids
+    c1 = pid_frequency_response(p1, data.w, h)[None]
+    c2 = pid_frequency_response(p2, data.w, h)[None]
+    s1, s2, det = _sensitivities(data.g, c1, c2)
+    integrators = int(p1.ki != 0) + int(p2.ki != 0)
+    z = float(_encirclements(det, integrators)[0])
+    ms, wp = [], []
+    for i, s in enumerate((s1[0], s2[0])):
+        k = int(np.nanargmax(s))
+        peak, w_peak = float(s[k]), float(data.w[k])
+        if refine and 0 < k < len(data.w) - 1:
+            def neg(logw, i=i):
+                w = np.exp(logw)
+                g = _point_response(models, loops.pairing, h, w)[..., 0]
+                a = pid_frequency_response(p1, w, h)
+                b = pid_frequency_response(p2, w, h)
+                m11, m22 = 1 + g[0, 0] * a, 1 + g[1, 1] * b
+                d = m11 * m22 - g[0, 1] * g[1, 0] * a * b
+                return -abs((m22 if i == 0 else m11) / d)
+            res = optimize.minimize_scalar(neg, bounds=(math.log(data.w[k - 1]), math.log(data.w[k + 1])),
+                                           method='bounded', options={'xatol': 1e-7})
+            if -res.fun > peak:
+                peak, w_peak = float(-res.fun), float(math.exp(res.x))
+        ms.append(peak)
+        wp.append(w_peak)
+    # largest singular value of S = (I + G C)^-1, 2 x 2 per frequency
+    gc = data.g * np.stack([c1[0], c2[0]])[None, :, :]
+    eye = np.eye(2)[:, :, None]
+    ret = np.moveaxis(eye + gc, -1, 0)
+    with np.errstate(all='ignore'):
+        sv = np.linalg.svd(ret, compute_uv=False)
+    ms_mimo = float(np.max(1.0 / sv[:, -1]))
+    n_unstable = int(round(z))
+    return Robustness(tuple(ms), tuple(wp), bool(n_unstable == 0 and abs(z - n_unstable) < 0.25
+                                                 and all(math.isfinite(v) for v in ms)), n_unstable, ms_mimo)
+
+
+def lcm_max(models, loops: LoopSettings, data: FrequencyData | None = None, continuous: bool = False) -> float:
+    """
+    Luyben's biggest log modulus :math:`\\max_\\omega 20\\log_{10}|W/(1+W)|`, :math:`W = \\det(I+GC) - 1` (dB).
+    """
+    models = _check_models(models)
+    h = 0.0 if continuous else loops.sample_time
+    if data is None:
+        data = FrequencyData.build(models, loops.pairing, h)
+    c1 = pid_frequency_response(loops.pids[0], data.w, h)[None]
+    c2 = pid_frequency_response(loops.pids[1], data.w, h)[None]
+    _, _, det = _sensitivities(data.g, c1, c2)
+    wm = det - 1.0
+    with np.errstate(divide='ignore', invalid='ignore'):
+        lc = 20.0 * np.log10(np.abs(wm / det))
+    return float(np.nanmax(lc))
