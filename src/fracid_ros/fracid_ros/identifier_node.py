@@ -66,6 +66,7 @@ from fracid_ros.core.identification import STRUCTURES
 from fracid_ros.core.identification import TRANSIENTS
 from fracid_ros.core.record import format_time
 from fracid_ros.core.record import Record
+from fracid_ros.hand_back import HandBack
 from fracid_ros.messages import dataset_array
 from fracid_ros.messages import model_parameters
 from fracid_ros.worker_process import ProcessCall
@@ -254,15 +255,13 @@ class IdentifierNode(Node):
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
-        # State below is touched only by executor callbacks (one thread), except _done_lock'ed
-        # _finished, which the worker fills.
+        # State below is touched only by executor callbacks (one thread); the worker hands its
+        # job back through self._done.
         self._record = None           # last valid dataset
         self._job = None              # the running fit
         self._queued = None           # (record, trigger) waiting for the running fit
         self._worker = None
         self._call = None             # the running fit's child process, if any
-        self._done_lock = threading.Lock()
-        self._finished = []
         self._closing = False
         self._dropped = 0             # malformed datasets dropped
 
@@ -276,9 +275,8 @@ class IdentifierNode(Node):
             Float64MultiArray, 'dataset', self._on_dataset, latched)
         self._identify_srv = self.create_service(Trigger, 'identify', self._on_identify,
                                                  qos_profile=SERVICE_QOS)
-        # The worker hands its result to the executor through this guard condition, so that
-        # publishing and parameter updates happen in the executor's thread only.
-        self._done_guard = self.create_guard_condition(self._on_fit_done)
+        # publishing and parameter updates happen in the executor's thread only
+        self._done = HandBack(self, self._on_fit_done)
         self._publish_status('idle')
 
     @property
@@ -340,20 +338,11 @@ class IdentifierNode(Node):
         except Exception as exc:  # noqa: B902 - a failed fit must never kill the node
             job.error = f'{type(exc).__name__}: {exc}'
         job.elapsed = time.perf_counter() - started
-        with self._done_lock:
-            self._finished.append(job)
-        try:
-            self._done_guard.trigger()
-        except Exception:  # noqa: B902 - the node was destroyed while the fit ran
-            pass
+        self._done.put(job)
 
     # ------------------------------------------------------------------ results
-    def _on_fit_done(self):
-        with self._done_lock:
-            finished, self._finished = self._finished, []
-        for job in finished:
-            if job is not self._job or self._closing:
-                continue
+    def _on_fit_done(self, job):
+        if job is self._job and not self._closing:
             self._job = None
             self._worker = None
             if job.error is not None:

@@ -98,6 +98,7 @@ from fracid_ros import bag_io
 from fracid_ros import messages
 from fracid_ros.core import messages as core_messages
 from fracid_ros.core import tuning
+from fracid_ros.hand_back import HandBack
 from fracid_ros.worker_process import ProcessCall
 from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import IntegerRange
@@ -311,9 +312,8 @@ class TunerNode(Node):
         self._busy = False
         self._worker = None
         self._closing = False
-        self._done_lock = threading.Lock()
+        self._calls_lock = threading.Lock()
         self._calls = set()           # designs running in child processes (ended on destroy)
-        self._finished = []
         self._waiting_since = None
         self._pending = None            # (loops, steps) read, waiting for the worker
         self._client = AsyncParameterClient(self, self._relay_pid)
@@ -354,7 +354,7 @@ class TunerNode(Node):
                                                  qos_profile=SERVICE_QOS)
         self._start_client = self.create_client(Trigger, 'start_experiment')
         self._stop_client = self.create_client(Trigger, 'stop_experiment')
-        self._done_guard = self.create_guard_condition(self._on_design_done)
+        self._done = HandBack(self, self._on_design_done)     # the design, back in the executor
         self._wait_timer = self.create_timer(0.1, self._poll_services)
         self._wait_timer.cancel()
         # wall time: the lease is about this process being alive, whatever the sim clock does
@@ -517,14 +517,14 @@ class TunerNode(Node):
         if not self.get_parameter('design_process').value:
             return tuning.design(models, loops, options)
         call = ProcessCall(tuning.design, models, loops, options)
-        with self._done_lock:
+        with self._calls_lock:
             self._calls.add(call)
         if self._closing:
             call.terminate()
         try:
             return call.result()
         finally:
-            with self._done_lock:
+            with self._calls_lock:
                 self._calls.discard(call)
 
     def _design(self, models, loops, options):
@@ -533,34 +533,25 @@ class TunerNode(Node):
             outcome = self._run_design(models, loops, options)
         except Exception as exc:  # noqa: B902 - a failed design must never kill the node
             outcome = f'{type(exc).__name__}: {exc}'
-        with self._done_lock:
-            self._finished.append(outcome)
-        try:
-            self._done_guard.trigger()
-        except Exception:  # noqa: B902 - the node was destroyed while the design ran
-            pass
+        self._done.put(outcome)
 
-    def _on_design_done(self):
-        with self._done_lock:
-            finished, self._finished = self._finished, []
-        for outcome in finished:
-            if self._closing:
-                return
-            loops, _ = self._pending
-            self._pending = None
-            self._worker = None
-            if isinstance(outcome, str):
-                self._finish_failed(f'the design failed: {outcome}')
-                continue
-            self.get_logger().info(self._summary(outcome))
-            if not outcome.ok:
-                self._finish(outcome, False, 'not applied: ' + '; '.join(outcome.reasons))
-            elif not self.get_parameter('apply').value:
-                self._finish(outcome, False, 'not applied: the apply parameter is false')
-            else:
-                params = core_messages.relay_pid_values(outcome.pids)
-                future = self._client.set_parameters([Parameter(k, value=v) for k, v in params.items()])
-                future.add_done_callback(lambda f, r=outcome: self._on_applied(f, r))
+    def _on_design_done(self, outcome):
+        if self._closing:
+            return
+        self._pending = None
+        self._worker = None
+        if isinstance(outcome, str):
+            self._finish_failed(f'the design failed: {outcome}')
+            return
+        self.get_logger().info(self._summary(outcome))
+        if not outcome.ok:
+            self._finish(outcome, False, 'not applied: ' + '; '.join(outcome.reasons))
+        elif not self.get_parameter('apply').value:
+            self._finish(outcome, False, 'not applied: the apply parameter is false')
+        else:
+            params = core_messages.relay_pid_values(outcome.pids)
+            future = self._client.set_parameters([Parameter(k, value=v) for k, v in params.items()])
+            future.add_done_callback(lambda f, r=outcome: self._on_applied(f, r))
 
     def _on_applied(self, future, result):
         try:
@@ -1044,7 +1035,7 @@ class TunerNode(Node):
     def destroy_node(self):
         """Destroy the node without waiting more than WORKER_JOIN_TIMEOUT for a running design."""
         self._closing = True
-        with getattr(self, '_done_lock', threading.Lock()):
+        with getattr(self, '_calls_lock', threading.Lock()):
             calls = list(getattr(self, '_calls', ()))
         for call in calls:
             call.terminate()
