@@ -45,7 +45,8 @@ Interface (all names relative):
 
 Autotune (issue 7): the service ``autotune`` (std_srvs/Trigger) answers at once and runs the
 whole sequence in a worker thread while the node goes on serving (a second call, ``tune`` and the
-``auto`` design are refused meanwhile):
+``auto`` design are refused meanwhile).  The keep / restore rules are pure functions of what was
+measured (:mod:`fracid_ros.core.autotune`); this node waits, measures and talks to relay_pid:
 
 1. ``autotune.rest_time`` of sim time after this node's last change to relay_pid's gains or
    setpoints (a previous autotune's), then ``start_experiment`` of relay_pid (called again
@@ -97,6 +98,7 @@ from diagnostic_msgs.msg import KeyValue
 from fracid_ros import bag_io
 from fracid_ros import messages
 from fracid_ros.core import messages as core_messages
+from fracid_ros.core import autotune as decisions
 from fracid_ros.core import tuning
 from fracid_ros.hand_back import HandBack
 from fracid_ros.worker_process import ProcessCall
@@ -840,22 +842,18 @@ class TunerNode(Node):
                           'ms': list(result.old.robustness.ms)},
                   'new': {'pids': [p.as_dict() for p in result.pids], 'predicted': _measured(result.new.performance),
                           'ms': list(result.new.robustness.ms)}}
-        if not result.ok:
-            reason = 'the design misses a constraint, old gains kept: ' + '; '.join(result.reasons)
-            return self._autotune_done(result, report, False, False, reason, 'kept', started)
+        decision = decisions.after_design(result.ok, result.reasons)
+        if decision is not None:
+            return self._autotune_done(result, report, decision, started)
         self._stage('verifying the old gains')
         old = self._verify(loops, steps, values)
         report['old']['measured'] = _measured(old)
         predicted = report['old']['predicted']['iae_total']
-        report['old']['ratio'] = old.iae_total / predicted if predicted > 0 else None
-        tol = self.get_parameter('autotune.prediction_tolerance').value
-        ratio = report['old']['ratio']
-        if tol and not (ratio is not None and 1.0 / (1.0 + tol) <= ratio <= 1.0 + tol):
-            reason = (f"the model does not describe the running loops: their measured IAE {old.iae_total:.4g} is "
-                      f"{'n/a' if ratio is None else f'{ratio:.3g}'} times the predicted {predicted:.4g}, outside "
-                      f'[1/{1 + tol:g}, {1 + tol:g}] (autotune.prediction_tolerance): new gains not tried, old '
-                      'gains kept')
-            return self._autotune_done(result, report, False, False, reason, 'kept', started)
+        report['old']['ratio'] = decisions.prediction_ratio(old.iae_total, predicted)
+        decision = decisions.after_old_verification(old.iae_total, predicted,
+                                                    self.get_parameter('autotune.prediction_tolerance').value)
+        if decision is not None:
+            return self._autotune_done(result, report, decision, started)
         self._stage('applying the new gains')
         self._old_pids = loops.pids
         self._set(core_messages.relay_pid_values(result.pids), 'applying the new gains')
@@ -865,25 +863,15 @@ class TunerNode(Node):
             new = self._verify(loops, steps, values, predicted=result.new.response)
         except _Aborted as exc:
             self._restore_old_gains()
-            reason = f'the verification of the new gains was aborted: {exc}: old gains restored'
-            return self._autotune_done(result, report, False, True, reason, 'restored', started)
+            return self._autotune_done(result, report, decisions.after_aborted_verification(str(exc)), started)
         report['new']['measured'] = _measured(new)
-        predicted = report['new']['predicted']['iae_total']
-        report['new']['ratio'] = new.iae_total / predicted if predicted > 0 else None
-        ms_max = self.get_parameter('ms_max').value
-        bound = (1.0 - self.get_parameter('autotune.improvement_min').value) * old.iae_total
-        why = []
-        if not (new.finite and new.iae_total < bound):
-            why.append(f'measured IAE {new.iae_total:.4g} not below {bound:.4g} (old gains {old.iae_total:.4g})')
-        if max(result.new.robustness.ms) > ms_max:
-            why.append(f'Ms {max(result.new.robustness.ms):.3f} > ms_max {ms_max:g}')
-        if why:
+        report['new']['ratio'] = decisions.prediction_ratio(new.iae_total, report['new']['predicted']['iae_total'])
+        decision = decisions.after_new_verification(
+            new.iae_total, new.finite, old.iae_total, self.get_parameter('autotune.improvement_min').value,
+            max(result.new.robustness.ms), self.get_parameter('ms_max').value)
+        if decision.restored:
             self._restore_old_gains()
-            reason = '; '.join(why) + ': old gains restored'
-            return self._autotune_done(result, report, False, True, reason, 'restored', started)
-        reason = (f'measured IAE {new.iae_total:.4g} < {old.iae_total:.4g} of the old gains, Ms '
-                  f'{max(result.new.robustness.ms):.3f} <= {ms_max:g}: new gains kept')
-        return self._autotune_done(result, report, True, False, reason, 'applied', started)
+        return self._autotune_done(result, report, decision, started)
 
     def _verify(self, loops, steps, values, predicted=None):
         """
@@ -985,8 +973,9 @@ class TunerNode(Node):
             raise _Failed(f'the verification record has gaps (samples missed near t = {t[sel][1:][gaps][:3]})')
         return t[sel], samples.u[sel].T, samples.y[sel].T
 
-    def _autotune_done(self, result, report, kept, restored, reason, state, started):
+    def _autotune_done(self, result, report, decision, started):
         self._end_trial(keep=True)
+        kept, restored, reason, state = decision.kept, decision.restored, decision.reason, decision.state
         out = result.to_dict()
         out['applied'] = kept
         out['applied_reason'] = reason
