@@ -20,6 +20,7 @@ import math
 from pathlib import Path
 
 from fracid_ros.core.identification import ELEMENTS
+from fracid_ros.core.record import format_time
 import numpy as np
 
 __all__ = ['percent', 'plot_nyquist', 'plot_outputs', 'plot_record', 'plot_validation', 'write_compare_report',
@@ -86,7 +87,7 @@ def plot_record(t, u, y, t0: float | None, path, *, title: str = 'Record', windo
             ax.axvspan(window[0], window[0] + window[1], color='#7fb2ff', alpha=0.2, lw=0,
                        label='identification window' if ax is axes[0] else None)
         if t0 is not None:
-            ax.axvline(t0, color='k', ls='--', lw=1.0, label=f't0 = {t0:g} s' if ax is axes[0] else None)
+            ax.axvline(t0, color='k', ls='--', lw=1.0, label=f't0 = {format_time(t0)} s' if ax is axes[0] else None)
     _legend_above(axes[0], ncol=3)
     axes[1].set_xlabel('t (s)')
     fig.suptitle(title)
@@ -200,7 +201,7 @@ def plot_validation(validation, path, *, title: str = 'Verification: measured an
         if not whole:
             ax.axvspan(v.span[0], v.span[1], color='#7fb2ff', alpha=0.2, lw=0, label='compared span')
         if t0 is not None:
-            ax.axvline(t0, color='k', ls='--', lw=1.0, label=f't0 = {t0:g} s')
+            ax.axvline(t0, color='k', ls='--', lw=1.0, label=f't0 = {format_time(t0)} s')
         ax.set_ylabel(f'y{i + 1}')
         ax.grid(alpha=0.3)
         _legend_above(ax, ncol=4)

@@ -379,6 +379,12 @@ def controller_from_parameters(values):
                         history=history, max_abs_output=max_abs_outputs(v))
 
 
+def _time(t):
+    """A stamp for a message: ``%g`` below 1e5 s, milliseconds beyond (an epoch stamp in ``%g`` is 1.79755e+09)."""
+    t = float(t)
+    return f'{t:g}' if not math.isfinite(t) or abs(t) < 1e5 else f'{t:.3f}'
+
+
 def _stamp_seconds(stamp):
     return stamp.sec + stamp.nanosec * 1e-9
 
@@ -447,7 +453,7 @@ class RelayPidNode(Node):
         self._trial_timer = self.create_timer(0.1, self._on_trial_timer, clock=self._steady_clock)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        self._publish_status(self.get_clock().now().to_msg())
+        self._publish_status(self._stamp_now())
 
     # ------------------------------------------------------------------ read-only views
     @property
@@ -545,7 +551,7 @@ class RelayPidNode(Node):
             except ValueError as exc:
                 # Before anything else: an implausible reading must not restart the clock,
                 # feed the watchdog or reach the PIDs, but it does end an experiment.
-                reason = f'{exc} at t = {t:.6g} s: state dropped'
+                reason = f'{exc} at t = {_time(t)} s: state dropped'
                 if c.experiment_running or self._start_pending:
                     self._abort(reason, msg.header.stamp)
                 else:
@@ -643,7 +649,7 @@ class RelayPidNode(Node):
             lo, hi = self._values[f'{loop}.safe_min'], self._values[f'{loop}.safe_max']
             if not lo <= y[out] <= hi:
                 reason = (f'y{out + 1} = {y[out]:.6g} left the safe band [{lo:.6g}, {hi:.6g}] '
-                          f'of {loop} at t = {t:.6g} s')
+                          f'of {loop} at t = {_time(t)} s')
                 if c.experiment_running or self._start_pending:
                     self._abort(reason, stamp)
                 else:
@@ -651,8 +657,8 @@ class RelayPidNode(Node):
                 return
         limit = self._values['safety.max_duration']
         if limit > 0.0 and c.experiment_running and c.t0 is not None and t - c.t0 >= limit:
-            self._abort(f'max_duration {limit:.6g} s reached at t = {t:.6g} s '
-                        f'(t0 = {c.t0:.6g} s)', stamp)
+            self._abort(f'max_duration {limit:.6g} s reached at t = {_time(t)} s '
+                        f'(t0 = {_time(c.t0)} s)', stamp)
 
     def _abort(self, reason, stamp):
         self._t_end = self._controller.last_time
@@ -718,7 +724,7 @@ class RelayPidNode(Node):
                 self._start_pending = True
                 response.success = True
                 response.message = (f'relays switch in at the next sample (expected t0 = '
-                                    f'{c.last_time + c.dt:.6g} s); t0 is published on '
+                                    f'{_time(c.last_time + c.dt)} s); t0 is published on '
                                     'experiment_status')
                 self.get_logger().info('start_experiment accepted')
             if not response.success:
@@ -751,8 +757,8 @@ class RelayPidNode(Node):
                 c.stop_experiment()
                 self._state = 'done'
                 self._reason = ''
-                response.message = (f'relays switched out after t = {self._t_end:.6g} s '
-                                    f'(t0 = {c.t0:.6g} s); the PID loops go on')
+                response.message = (f'relays switched out after t = {_time(self._t_end)} s '
+                                    f'(t0 = {_time(c.t0)} s); the PID loops go on')
                 self.get_logger().info(f'relay experiment done: {response.message}')
                 self._publish_status(self._stamp_now())
             else:
@@ -761,10 +767,15 @@ class RelayPidNode(Node):
             return response
 
     def _stamp_now(self):
-        """Return the stamp of a change between samples: the last sample's, else the clock."""
+        """
+        Return the stamp of a change between samples: the last sample's, else 0 (no sample yet).
+
+        Every status is so in the states' clock: a stamp from this node's clock would be wall
+        time here and sim time there, or 0 before /clock.
+        """
         t = self._controller.last_time
         if t is None:
-            return self.get_clock().now().to_msg()
+            return Time()
         sec = int(math.floor(t))
         return Time(sec=sec, nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
 
@@ -784,7 +795,7 @@ class RelayPidNode(Node):
                       f'command set to the safe value {safe!r}')
             self.get_logger().error(reason)
             if self._controller.experiment_running or self._start_pending:
-                self._abort(reason, self.get_clock().now().to_msg())
+                self._abort(reason, self._stamp_now())
 
     # ------------------------------------------------------------------ parameters
     def _validate_parameters(self, params):
