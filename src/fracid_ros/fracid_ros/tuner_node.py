@@ -95,10 +95,10 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from diagnostic_msgs.msg import DiagnosticStatus
 from diagnostic_msgs.msg import KeyValue
-from fracid_ros import bag_io
 from fracid_ros import messages
-from fracid_ros.core import messages as core_messages
+from fracid_ros import pairing
 from fracid_ros.core import autotune as decisions
+from fracid_ros.core import messages as core_messages
 from fracid_ros.core import tuning
 from fracid_ros.hand_back import HandBack
 from fracid_ros.worker_process import ProcessCall
@@ -405,22 +405,22 @@ class TunerNode(Node):
 
     def _on_command(self, msg, info):
         try:
-            u = bag_io.command_sample(msg)
-        except bag_io.BadMessageError:
+            u = pairing.command_sample(msg)
+        except pairing.BadMessageError:
             return
         self._u_command = u
-        self._keep(bag_io.COMMAND, u, info)
+        self._keep(pairing.COMMAND, u, info)
 
     def _on_state(self, msg, info):
         try:
-            sample = bag_io.state_sample(msg)
-        except bag_io.BadMessageError:
+            sample = pairing.state_sample(msg)
+        except pairing.BadMessageError:
             return
         with self._lock:
             self._sim_time = sample[0]
             self._state_at = time.monotonic()
             self._y_latest = sample
-        self._keep(bag_io.STATE, sample, info)
+        self._keep(pairing.STATE, sample, info)
 
     def _keep(self, topic, value, info):
         with self._lock:
@@ -429,7 +429,7 @@ class TunerNode(Node):
                                         int(info.get('received_timestamp') or time.time_ns()), topic, value))
 
     def _on_experiment(self, msg):
-        status = bag_io.relay_status(msg)
+        status = pairing.relay_status(msg)
         if status is not None:
             with self._lock:
                 self._experiment = (*status, self._experiment[2] + 1)
@@ -951,18 +951,18 @@ class TunerNode(Node):
                 with self._lock:
                     events = list(self._recording or ())
                 kept = {topic: sum(1 for e in events
-                                   if e[2] == topic and (topic != bag_io.STATE or e[3][0] >= t_start))
-                        for topic in (bag_io.STATE, bag_io.COMMAND)}
+                                   if e[2] == topic and (topic != pairing.STATE or e[3][0] >= t_start))
+                        for topic in (pairing.STATE, pairing.COMMAND)}
                 raise _Failed(f'the verification record is incomplete after {timeout:g} s: '
-                              f'{kept[bag_io.STATE]} states from t = {t_start + 0.5 * h:g} s and '
-                              f'{kept[bag_io.COMMAND]} commands in all, {n} samples needed (the tuner missed messages)')
+                              f'{kept[pairing.STATE]} states from t = {t_start + 0.5 * h:g} s and '
+                              f'{kept[pairing.COMMAND]} commands in all, {n} samples needed (the tuner missed messages)')
             time.sleep(0.05)       # pairing the whole record takes a while: leave the executor the time
 
     def _paired(self, t_start, n, h):
         """(t, u, y) of n paired samples from t_start, or None while they are not all in."""
         with self._lock:
             events = list(self._recording or ())
-        samples = bag_io.pair_samples(bag_io.pairing_order(events))
+        samples = pairing.pair_samples(pairing.pairing_order(events))
         t = samples.t
         first = int(np.searchsorted(t, t_start))
         if t.size - first < n:
