@@ -11,12 +11,24 @@ The package core is ROS-free (NumPy only):
 * :mod:`relay_pid.presets` - :data:`PRESETS` for the G1/G2 benchmarks and the TRMS.
 """
 
-from .control import PidController, PidGains, Relay, TitoRelayPid
-from .relay_analysis import (OscillationMetrics, describing_function, oscillation_metrics,
-                                  relay_point, ultimate_from_relay)
-from .experiment import (ExperimentRecord, gaussian_noise, mixed_sinusoid,
-                         run_relay_experiment, step_setpoint)
-from .presets import PRESETS, get_preset, make_controller, make_setpoint
+from relay_pid.control import PidController
+from relay_pid.control import PidGains
+from relay_pid.control import Relay
+from relay_pid.control import TitoRelayPid
+from relay_pid.experiment import ExperimentRecord
+from relay_pid.experiment import gaussian_noise
+from relay_pid.experiment import mixed_sinusoid
+from relay_pid.experiment import run_relay_experiment
+from relay_pid.experiment import step_setpoint
+from relay_pid.presets import get_preset
+from relay_pid.presets import make_controller
+from relay_pid.presets import make_setpoint
+from relay_pid.presets import PRESETS
+from relay_pid.relay_analysis import describing_function
+from relay_pid.relay_analysis import oscillation_metrics
+from relay_pid.relay_analysis import OscillationMetrics
+from relay_pid.relay_analysis import relay_point
+from relay_pid.relay_analysis import ultimate_from_relay
 
 __all__ = [
     'PidGains', 'PidController', 'Relay', 'TitoRelayPid',

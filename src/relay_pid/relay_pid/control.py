@@ -22,11 +22,12 @@ Conventions
 
 from __future__ import annotations
 
-import math
 from collections import deque
+from collections.abc import Callable
+from collections.abc import Sequence
 from dataclasses import dataclass
+import math
 from numbers import Real
-from typing import Callable, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -42,7 +43,7 @@ __all__ = [
 ANTI_WINDUP_MODES = ('back_calculation', 'conditional', 'none')
 
 
-def _finite(name: str, value, *, allow_none: bool = False) -> Optional[float]:
+def _finite(name: str, value, *, allow_none: bool = False) -> float | None:
     """Return ``value`` as a float, raising a ValueError naming it if not finite."""
     if value is None and allow_none:
         return None
@@ -129,8 +130,8 @@ class PidGains:
     b: float = 1.0
     c: float = 0.0
     n: float = 10.0
-    tf: Optional[float] = None
-    tt: Optional[float] = None
+    tf: float | None = None
+    tt: float | None = None
 
     def __post_init__(self):
         for name in ('kp', 'ki', 'kd', 'b', 'c', 'n'):
@@ -294,7 +295,7 @@ class PidController:
         return self._dt
 
     @property
-    def limits(self) -> Tuple[float, float]:
+    def limits(self) -> tuple[float, float]:
         """Output limits ``(u_min, u_max)``."""
         return self._u_min, self._u_max
 
@@ -324,12 +325,12 @@ class PidController:
         return self._d
 
     @property
-    def unsaturated(self) -> Optional[float]:
+    def unsaturated(self) -> float | None:
         """Unsaturated output :math:`v_k` of the last update (None before any)."""
         return self._v
 
     @property
-    def output(self) -> Optional[float]:
+    def output(self) -> float | None:
         """Saturated output :math:`u_k` of the last update (None before any)."""
         return self._u
 
@@ -340,8 +341,8 @@ class PidController:
     # ------------------------------------------------------------------ #
     # Core
     # ------------------------------------------------------------------ #
-    def reset(self, u: Optional[float] = None, y: Optional[float] = None,
-              r: Optional[float] = None) -> None:
+    def reset(self, u: float | None = None, y: float | None = None,
+              r: float | None = None) -> None:
         """Reset the states, optionally for a bumpless start at a known input.
 
         Parameters
@@ -507,7 +508,7 @@ class PidController:
         self._i = self._committed_integral()
         self._pending = None
 
-    def _committed_integral(self, pending: Optional[Tuple[float, float]] = None) -> float:
+    def _committed_integral(self, pending: tuple[float, float] | None = None) -> float:
         """Integrator after the anti-windup correction of ``pending`` (default: the one due).
 
         Changes nothing, so a caller can check the result before storing it.
@@ -588,16 +589,16 @@ class Relay:
         self.hysteresis = hysteresis
         self.bias = _finite('Relay.bias', bias)
         self.sign = int(sign)
-        self._state: Optional[int] = None
-        self._output: Optional[float] = None
+        self._state: int | None = None
+        self._output: float | None = None
 
     @property
-    def state(self) -> Optional[int]:
+    def state(self) -> int | None:
         """Current switching state :math:`s` (+1/-1) or None before the first call."""
         return self._state
 
     @property
-    def output(self) -> Optional[float]:
+    def output(self) -> float | None:
         """Last output or None before the first call."""
         return self._output
 
@@ -626,8 +627,7 @@ class Relay:
 # --------------------------------------------------------------------------- #
 # Two loops with relays in parallel
 # --------------------------------------------------------------------------- #
-SetpointSpec = Union[Callable[[float], Sequence[float]],
-                     Sequence[Union[float, Callable[[float], float]]]]
+SetpointSpec = Callable[[float], Sequence[float]] | Sequence[float | Callable[[float], float]]
 
 
 class TitoRelayPid:
@@ -714,26 +714,26 @@ class TitoRelayPid:
         self.max_abs_output = max_abs_output
         self.set_setpoints(setpoints)
         self._history: deque = deque(maxlen=history)
-        self._last_t: Optional[float] = None
-        self._armed_at: Optional[float] = None
+        self._last_t: float | None = None
+        self._armed_at: float | None = None
         self._active = [False, False]
         self._relay_start: list = [None, None]
-        self._t0: Optional[float] = None
-        self._last_u: Optional[np.ndarray] = None
+        self._t0: float | None = None
+        self._last_u: np.ndarray | None = None
 
     # ------------------------------------------------------------------ #
     @property
-    def pids(self) -> Tuple[PidController, PidController]:
+    def pids(self) -> tuple[PidController, PidController]:
         """The two loop PIDs (by loop)."""
         return self._pids
 
     @property
-    def relays(self) -> Tuple[Relay, Relay]:
+    def relays(self) -> tuple[Relay, Relay]:
         """The two loop relays (by loop)."""
         return self._relays
 
     @property
-    def pairing(self) -> Tuple[Tuple[int, int], Tuple[int, int]]:
+    def pairing(self) -> tuple[tuple[int, int], tuple[int, int]]:
         """``((measured output, driven input), ...)`` by loop."""
         return self._pairing
 
@@ -743,7 +743,7 @@ class TitoRelayPid:
         return self._pids[0].dt
 
     @property
-    def relay_delays(self) -> Tuple[float, float]:
+    def relay_delays(self) -> tuple[float, float]:
         """Per-loop switch-in delay [s] (settable while no experiment runs)."""
         return self._delays
 
@@ -758,7 +758,7 @@ class TitoRelayPid:
         self._delays = value
 
     @property
-    def max_abs_output(self) -> Tuple[float, float]:
+    def max_abs_output(self) -> tuple[float, float]:
         """Per-loop bound on ``|y|`` of the measured output (settable; inf: none)."""
         return self._max_abs
 
@@ -796,22 +796,22 @@ class TitoRelayPid:
         return self._armed_at is not None
 
     @property
-    def relay_states(self) -> Tuple[bool, bool]:
+    def relay_states(self) -> tuple[bool, bool]:
         """Whether each loop's relay is in (by loop)."""
         return tuple(self._active)
 
     @property
-    def relay_start_times(self) -> Tuple[Optional[float], Optional[float]]:
+    def relay_start_times(self) -> tuple[float | None, float | None]:
         """Time of the first update with each loop's relay in (by loop)."""
         return tuple(self._relay_start)
 
     @property
-    def t0(self) -> Optional[float]:
+    def t0(self) -> float | None:
         """Time of the first update with a relay in (None before that)."""
         return self._t0
 
     @property
-    def last_time(self) -> Optional[float]:
+    def last_time(self) -> float | None:
         """Time of the last update (None before any)."""
         return self._last_t
 
@@ -853,7 +853,7 @@ class TitoRelayPid:
         self._t0 = None
         self._last_u = None
 
-    def start_experiment(self, t: float, delays: Optional[Sequence[float]] = None) -> float:
+    def start_experiment(self, t: float, delays: Sequence[float] | None = None) -> float:
         """Arm the relays from time ``t`` (in from the next update at the earliest).
 
         Parameters
@@ -897,7 +897,7 @@ class TitoRelayPid:
         self._armed_at = None
         self._active = [False, False]
 
-    def update(self, t: float, y: Sequence[float]) -> Tuple[np.ndarray, bool]:
+    def update(self, t: float, y: Sequence[float]) -> tuple[np.ndarray, bool]:
         """One control step.
 
         Parameters
@@ -997,7 +997,7 @@ class TitoRelayPid:
             vars(obj).clear()
             vars(obj).update(state)
 
-    def is_settled(self, band: Union[float, Sequence[float]], time: float) -> bool:
+    def is_settled(self, band: float | Sequence[float], time: float) -> bool:
         """Whether both loop errors stayed within ``band`` for the last ``time`` s.
 
         Parameters

@@ -25,14 +25,14 @@ record holds exactly what the controller saw, as a real recorder would).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Callable, Optional, Sequence, Union
-
+from collections.abc import Callable
+from collections.abc import Sequence
+from dataclasses import dataclass
+from dataclasses import field
 import math
 
 import numpy as np
-
-from .control import TitoRelayPid
+from relay_pid.control import TitoRelayPid
 
 __all__ = [
     'ExperimentRecord',
@@ -75,9 +75,9 @@ class ExperimentRecord:
     y1: np.ndarray
     y2: np.ndarray
     relay: np.ndarray
-    t0: Optional[float] = None
-    r1: Optional[np.ndarray] = field(default=None)
-    r2: Optional[np.ndarray] = field(default=None)
+    t0: float | None = None
+    r1: np.ndarray | None = field(default=None)
+    r2: np.ndarray | None = field(default=None)
 
     def __post_init__(self):
         n = None
@@ -115,8 +115,8 @@ class ExperimentRecord:
         return np.vstack([self.t, self.u1, self.u2, self.y1, self.y2,
                           self.relay.astype(float)])
 
-    def segment(self, t_start: Optional[float] = None,
-                t_end: Optional[float] = None) -> 'ExperimentRecord':
+    def segment(self, t_start: float | None = None,
+                t_end: float | None = None) -> 'ExperimentRecord':
         """Samples with ``t_start <= t < t_end`` (None: unbounded) as a new record."""
         lo = -np.inf if t_start is None else t_start
         hi = np.inf if t_end is None else t_end
@@ -134,8 +134,8 @@ class ExperimentRecord:
 
 
 def run_relay_experiment(plant, controller: TitoRelayPid, duration: float,
-                         t0: Optional[float],
-                         noise: Optional[Callable[[float, np.ndarray], np.ndarray]] = None,
+                         t0: float | None,
+                         noise: Callable[[float, np.ndarray], np.ndarray] | None = None,
                          reset_plant: bool = True) -> ExperimentRecord:
     """Run the closed loop with the relays switched in at ``t0``.
 
@@ -204,10 +204,10 @@ def _pair(name: str, value) -> np.ndarray:
     return arr
 
 
-def step_setpoint(t_step: Union[float, Sequence[float]], before: Union[float, Sequence[float]] = 0.0,
-                  after: Union[float, Sequence[float]] = 1.0,
-                  probe_time: Union[float, Sequence[float], None] = None,
-                  probe_size: Union[float, Sequence[float]] = 0.0) -> Callable:
+def step_setpoint(t_step: float | Sequence[float], before: float | Sequence[float] = 0.0,
+                  after: float | Sequence[float] = 1.0,
+                  probe_time: float | Sequence[float] | None = None,
+                  probe_size: float | Sequence[float] = 0.0) -> Callable:
     """Setpoint step of both outputs at ``t_step``, then an optional small probe step.
 
     Parameters
@@ -297,7 +297,7 @@ def mixed_sinusoid(t):
     return np.stack(rows)
 
 
-def gaussian_noise(std: Union[float, Sequence[float]], seed: Optional[int] = None) -> Callable:
+def gaussian_noise(std: float | Sequence[float], seed: int | None = None) -> Callable:
     """White Gaussian measurement noise for :func:`run_relay_experiment`.
 
     Parameters

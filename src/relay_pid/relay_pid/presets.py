@@ -38,16 +38,21 @@ so that the two loops do not lock to one frequency) and
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import copy
 import math
-from typing import Any, Callable, Dict, Union
+from typing import Any
 
-from .control import PidController, PidGains, Relay, TitoRelayPid
-from .experiment import mixed_sinusoid, step_setpoint
+from relay_pid.control import PidController
+from relay_pid.control import PidGains
+from relay_pid.control import Relay
+from relay_pid.control import TitoRelayPid
+from relay_pid.experiment import mixed_sinusoid
+from relay_pid.experiment import step_setpoint
 
 __all__ = ['PRESETS', 'get_preset', 'make_controller', 'make_setpoint']
 
-PRESETS: Dict[str, Dict[str, Any]] = {
+PRESETS: dict[str, dict[str, Any]] = {
     'G1': {
         'description': ('Wood-Berry column (outputs y1, y2), P-only loops; Kp = 1 on both '
                         'loops is unstable since g22 < 0, so loop 2 uses Kp = -0.1'),
@@ -154,7 +159,7 @@ PRESETS: Dict[str, Dict[str, Any]] = {
 }
 
 
-def _merge(base: Dict[str, Any], over: Dict[str, Any], path: str) -> None:
+def _merge(base: dict[str, Any], over: dict[str, Any], path: str) -> None:
     for key, value in over.items():
         if key not in base:
             raise ValueError(f'unknown preset key {path + key!r}; known: {sorted(base)}')
@@ -164,7 +169,7 @@ def _merge(base: Dict[str, Any], over: Dict[str, Any], path: str) -> None:
             base[key] = copy.deepcopy(value)
 
 
-def get_preset(name: Union[str, Dict[str, Any]], **overrides) -> Dict[str, Any]:
+def get_preset(name: str | dict[str, Any], **overrides) -> dict[str, Any]:
     """Deep copy of a preset with (nested) overrides.
 
     Parameters
@@ -193,7 +198,7 @@ def get_preset(name: Union[str, Dict[str, Any]], **overrides) -> Dict[str, Any]:
     return preset
 
 
-def make_setpoint(preset: Dict[str, Any]) -> Callable:
+def make_setpoint(preset: dict[str, Any]) -> Callable:
     """Setpoint callable ``r(t) -> ndarray(2)`` (per output) of a preset."""
     sp = preset['setpoint']
     kind = sp.get('kind')
@@ -211,7 +216,7 @@ def make_setpoint(preset: Dict[str, Any]) -> Callable:
                      f'got {kind!r}')
 
 
-def make_controller(preset: Union[str, Dict[str, Any]]) -> TitoRelayPid:
+def make_controller(preset: str | dict[str, Any]) -> TitoRelayPid:
     """Build the :class:`~relay_pid.control.TitoRelayPid` of a preset (name or dict).
 
     Examples

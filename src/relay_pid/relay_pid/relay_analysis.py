@@ -56,9 +56,8 @@ the relay sees the loop :math:`G/(1 + GC)` from its output to the error, so
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from typing import Optional, Tuple, Union
+import math
 
 import numpy as np
 
@@ -124,7 +123,7 @@ def describing_function(relay_height: float, amplitude: float,
 
 
 def relay_point(relay_height: float, oscillation_amplitude: float, period: float,
-                hysteresis: float = 0.0) -> Tuple[float, complex]:
+                hysteresis: float = 0.0) -> tuple[float, complex]:
     """Frequency-response point identified by a relay oscillation.
 
     Returns
@@ -140,7 +139,7 @@ def relay_point(relay_height: float, oscillation_amplitude: float, period: float
 
 
 def ultimate_from_relay(relay_height: float, oscillation_amplitude: float, period: float,
-                        hysteresis: float = 0.0) -> Tuple[float, float]:
+                        hysteresis: float = 0.0) -> tuple[float, float]:
     """Ultimate gain and frequency from a relay oscillation (describing function).
 
     .. math::
@@ -233,8 +232,8 @@ class OscillationMetrics:
         return int(self.periods.size)
 
 
-def oscillation_metrics(t, e, center: Union[str, float] = 'mean', deadband: float = 0.0,
-                        cycles: Optional[int] = None) -> OscillationMetrics:
+def oscillation_metrics(t, e, center: str | float = 'mean', deadband: float = 0.0,
+                        cycles: int | None = None) -> OscillationMetrics:
     """Period and amplitude of a sustained oscillation from its zero crossings.
 
     The signal is centred (``e - offset``), upward crossings are located by
