@@ -21,8 +21,9 @@ Each record is drawn at random, from one seed, over what a user may bring:
 
 The closed loop is simulated exactly for held inputs from each element's exact step response
 (``trms_sim.linear.TransferElement.step_response``) at every lag of the run and
-interpolated at jittered instants (exact at the multiples of the period for uniform ones).  A draw whose loops are unstable, do
-not settle where the design needs it, or whose relays do not switch is drawn again; what is
+interpolated at jittered instants (exact at the multiples of the period for uniform ones).  A
+draw whose loops are unstable, do not settle where the design needs it, or whose relays do not
+switch is drawn again; what is
 kept is described by its ``spec`` (JSON), from which :func:`build` makes the record again.
 
     python benchmarks/corpus.py --count 240 --seed 2026 --jobs 2 --json benchmarks/results/corpus.json

@@ -447,8 +447,11 @@ def test_the_executables_give_fast_dds_a_fast_heartbeat_unless_the_environment_n
     period = writer.find('f:times/f:heartbeatPeriod', ns)
     assert (int(period.find('f:sec', ns).text), int(period.find('f:nanosec', ns).text)) == (0, HEARTBEAT_PERIOD_NS)
     assert HEARTBEAT_PERIOD_NS == 50_000_000
+    fast = use_fastdds_profile({}, directory=str(tmp_path), heartbeat_ns=1_000_000)      # the replay's
+    period = ElementTree.parse(fast).getroot().find('f:profiles/f:data_writer/f:times/f:heartbeatPeriod', ns)
+    assert fast != path and int(period.find('f:nanosec', ns).text) == 1_000_000
     # the same file again, not another one; a user's own profile is kept
-    assert use_fastdds_profile({}, directory=str(tmp_path)) == path and len(list(tmp_path.iterdir())) == 1
+    assert use_fastdds_profile({}, directory=str(tmp_path)) == path and len(list(tmp_path.iterdir())) == 2
     own = {'FASTDDS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'}
     assert use_fastdds_profile(own, directory=str(tmp_path)) is None
     assert own == {'FASTDDS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'}

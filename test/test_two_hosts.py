@@ -58,7 +58,8 @@ def on_status(m):
         seen['aborted'] = {kv.key: kv.value for kv in s.values}.get('reason', '')
 node.create_subscription(DiagnosticArray, 'experiment_status', on_status, QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
-node.create_subscription(JointState, 'state', lambda m: seen.__setitem__('t', m.header.stamp.sec + m.header.stamp.nanosec * 1e-9),
+node.create_subscription(JointState, 'state',
+                         lambda m: seen.__setitem__('t', m.header.stamp.sec + m.header.stamp.nanosec * 1e-9),
                          QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
 node.create_subscription(ParameterEvent, 'model', lambda m: seen.__setitem__('model', m), QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
@@ -252,7 +253,8 @@ def test_the_graph_identifies_g1_across_a_link_in_user_space_that_loses_and_dela
     assert max(errors.values()) <= E_F_LIMIT, (errors, logs)
     recorder = (tmp_path / 'recorder.log').read_text()
     print(f'\nacross a link that lost {dropped} of {dropped + sum(c["forwarded"] for c in counts.values())} '
-          f'frames ({100 * LOSS:g} %, {1e3 * DELAY:g} ms), e_f (%): ' + ', '.join(f'{g} {e:.3f}' for g, e in errors.items()))
+          f'frames ({100 * LOSS:g} %, {1e3 * DELAY:g} ms), e_f (%): '
+          + ', '.join(f'{g} {e:.3f}' for g, e in errors.items()))
     print('the recorder on the samples lost: ' + ('; '.join(line for line in recorder.splitlines()
                                                          if 'missing sample' in line) or 'none'))
 

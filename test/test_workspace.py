@@ -1,6 +1,8 @@
-"""The colcon workspace: every package manifest is valid XML that colcon reads as ament_python."""
+"""The colcon workspace: valid package manifests, equal executables modules, one style in every source."""
 
+import io
 import pathlib
+import re
 import xml.etree.ElementTree as ElementTree
 
 import pytest
@@ -58,3 +60,34 @@ def test_the_three_executables_modules_differ_only_in_their_entry_points():
         body = text.split('# ------------------------------------------------------------------ entry points')[0]
         texts[package] = '\n'.join(line for line in body.splitlines() if not line.startswith('__all__'))
     assert len(set(texts.values())) == 1, [p for p in PACKAGES if texts[p] != texts[PACKAGES[0]]]
+
+
+def _sources():
+    return sorted(p for d in ('src', 'test', 'benchmarks') for p in (ROOT / d).rglob('*.py')
+                  if 'build' not in p.parts and 'install' not in p.parts)
+
+
+def test_the_sources_pass_pyflakes():
+    # unused imports and variables, undefined names, redefinitions: the checks of flake8's F codes
+    from pyflakes.api import check
+    from pyflakes.reporter import Reporter
+    out, err = io.StringIO(), io.StringIO()
+    reporter = Reporter(out, err)
+    found = sum(check(path.read_text(), str(path.relative_to(ROOT)), reporter) for path in _sources())
+    assert found == 0, out.getvalue() + err.getvalue()
+
+
+def test_the_sources_keep_one_style():
+    # lines within 120 characters, absolute imports, the builtin generics and X | None
+    old_typing = re.compile(r'^from typing import .*\b(Optional|Union|Tuple|List|Dict)\b')
+    problems = []
+    for path in _sources():
+        for number, line in enumerate(path.read_text().splitlines(), 1):
+            where = f'{path.relative_to(ROOT)}:{number}'
+            if len(line) > 120:
+                problems.append(f'{where}: {len(line)} characters')
+            if line.startswith('from .'):
+                problems.append(f'{where}: a relative import')
+            if old_typing.match(line):
+                problems.append(f'{where}: {line.strip()}')
+    assert not problems, '\n'.join(problems)

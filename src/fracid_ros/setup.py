@@ -19,7 +19,8 @@ setup(
     zip_safe=True,
     maintainer='fracid team',
     maintainer_email='team@fracid.dev',
-    description='Single-run relay identification of fractional-order TITO models with Haar wavelet operational matrices: numerical core, recorder, identifier and offline tools.',
+    description=('Single-run relay identification of fractional-order TITO models with Haar wavelet '
+                 'operational matrices: numerical core, recorder, identifier and offline tools.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

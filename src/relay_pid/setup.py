@@ -18,7 +18,8 @@ setup(
     zip_safe=True,
     maintainer='fracid team',
     maintainer_email='team@fracid.dev',
-    description='Two decentralised PID loops with a relay switched in parallel by a service call, for the single-run relay experiment.',
+    description=('Two decentralised PID loops with a relay switched in parallel by a service call, '
+                 'for the single-run relay experiment.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

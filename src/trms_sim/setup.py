@@ -18,7 +18,8 @@ setup(
     zip_safe=True,
     maintainer='fracid team',
     maintainer_email='team@fracid.dev',
-    description='Twin rotor MIMO system and linear TITO plant simulator (delays, fractional elements, measurement noise).',
+    description=('Twin rotor MIMO system and linear TITO plant simulator (delays, fractional elements, '
+                 'measurement noise).'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -87,7 +87,8 @@ def _span(text: str) -> tuple[float | None, float | None]:
 
 # ------------------------------------------------------------------------------ arguments
 def _data_arguments(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group('record', 'where the record is (bags: the topics of docs/interfaces.md under any namespace)')
+    g = p.add_argument_group('record',
+                             'where the record is (bags: the topics of docs/interfaces.md under any namespace)')
     g.add_argument('--t0', type=float, metavar='S',
                    help='relay switch time in s: needed for a CSV without a relay column and for a bag '
                         'without experiment_status; overrides the bag\'s statuses')

@@ -16,9 +16,10 @@ the bag's record does; a command that the recorder received before its state is 
 it.  They are spaced as their log times (``--rate 1``, the recorded pace), ``--rate R`` times
 faster, or with ``--rate 0`` back to back, each one once every matched reader has acknowledged
 the previous one (the command then runs its writers with 1 ms heartbeats, unless
-``FASTRTPS_DEFAULT_PROFILES_FILE`` names the user's own profile: a reader in another process
-acknowledges when a heartbeat asks, every 3 s by default).  An acknowledgement means the message is in the reader's queue, not that its
-node took it: a node slower than the replay needs a queue deeper than the bag's messages on that
+``FASTRTPS_DEFAULT_PROFILES_FILE`` or ``FASTDDS_DEFAULT_PROFILES_FILE`` names the user's own
+profile: a reader in another process acknowledges when a heartbeat asks, every 3 s by
+default).  An acknowledgement means the message is in the reader's queue, not that its node
+took it: a node slower than the replay needs a queue deeper than the bag's messages on that
 topic (the recorder: ``queue_depth``), or it loses the oldest (DDS discovery does not tell the
 replay a reader's depth).  Latched messages before the first other one (the status in force
 when the recording began, possibly logged long before) go out at once.  The replay first waits
@@ -187,32 +188,10 @@ def replay_bag(node, topics, messages, *, namespace=None, rate=1.0, clock=True, 
     return counts
 
 
-#: Fast DDS profile of the replay's writers at ``--rate 0``: a reader in another process
+#: Heartbeat period (ns) of the replay's writers at ``--rate 0``: a reader in another process
 #: acknowledges a message when the writer's heartbeat asks (every 3 s by default), and the
 #: replay waits for each acknowledgement; 1 ms heartbeats make that wait about a millisecond.
-_HEARTBEAT_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <publisher profile_name="fracid_replay" is_default_profile="true">
-    <times>
-      <heartbeatPeriod><sec>0</sec><nanosec>1000000</nanosec></heartbeatPeriod>
-    </times>
-  </publisher>
-</profiles>
-"""
-
-
-def _fast_heartbeats() -> None:
-    """Give this process's DDS writers :data:`_HEARTBEAT_PROFILE`, unless the user has a profile."""
-    import os
-    import tempfile
-    if os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE'):
-        return
-    handle, path = tempfile.mkstemp(prefix='fracid_replay_', suffix='.xml')
-    with os.fdopen(handle, 'w') as f:
-        f.write(_HEARTBEAT_PROFILE)
-    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = path
-    import atexit
-    atexit.register(os.unlink, path)
+REPLAY_HEARTBEAT_NS = 1_000_000
 
 
 def run(args) -> int:
@@ -223,7 +202,8 @@ def run(args) -> int:
         print(f'fracid: error: {exc}', file=sys.stderr)
         return 2
     if args.rate == 0.0:
-        _fast_heartbeats()
+        from fracid_ros.executables import use_fastdds_profile
+        use_fastdds_profile(heartbeat_ns=REPLAY_HEARTBEAT_NS)     # unless the user names a profile
     import os
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')   # as the nodes do
     import rclpy

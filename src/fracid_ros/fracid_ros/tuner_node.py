@@ -955,7 +955,8 @@ class TunerNode(Node):
                         for topic in (pairing.STATE, pairing.COMMAND)}
                 raise _Failed(f'the verification record is incomplete after {timeout:g} s: '
                               f'{kept[pairing.STATE]} states from t = {t_start + 0.5 * h:g} s and '
-                              f'{kept[pairing.COMMAND]} commands in all, {n} samples needed (the tuner missed messages)')
+                              f'{kept[pairing.COMMAND]} commands in all, {n} samples needed '
+                              '(the tuner missed messages)')
             time.sleep(0.05)       # pairing the whole record takes a while: leave the executor the time
 
     def _paired(self, t_start, n, h):

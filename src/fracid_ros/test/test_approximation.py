@@ -1,5 +1,6 @@
 """Integer-order views of fractional models: Oustaloup's s^alpha, Padé's delay, the whole model."""
 
+import importlib.util
 import math
 
 from fracid_ros.core.approximation import control_frequency_response
@@ -64,9 +65,7 @@ def test_bad_orders_and_bands_are_refused_with_the_value():
 
 def test_the_exact_response_as_python_control_data_or_a_clear_import_error():
     w = np.logspace(-2, 1, 5)
-    try:
-        import control  # noqa: F401
-    except ImportError:
+    if importlib.util.find_spec('control') is None:
         with pytest.raises(ImportError, match='pip install control'):
             control_frequency_response(MODELS['G1 g11'], w)
         return

@@ -47,8 +47,8 @@ import tempfile
 import threading
 
 __all__ = ['relay_pid',  # the entry points (the rest is the same in each copy)
-           'DEFAULT_EXECUTOR', 'EXECUTORS', 'FASTDDS_PROFILE', 'HEARTBEAT_PERIOD_NS', 'POLL_PERIOD',
-           'executor_choice', 'run', 'use_fastdds_profile']
+           'DEFAULT_EXECUTOR', 'EXECUTORS', 'HEARTBEAT_PERIOD_NS', 'POLL_PERIOD', 'executor_choice',
+           'fastdds_profile', 'run', 'use_fastdds_profile']
 
 #: s: the longest the executor waits before the loop looks at the stop flag again
 POLL_PERIOD = 0.1
@@ -58,21 +58,24 @@ EXECUTORS = ('single', 'events')
 DEFAULT_EXECUTOR = 'single'
 #: ns between two heartbeats of a reliable writer (Fast DDS's default is 3 s)
 HEARTBEAT_PERIOD_NS = 50_000_000
-#: the Fast DDS profile the executables use when the environment names none
-FASTDDS_PROFILE = f'''<?xml version="1.0" encoding="UTF-8" ?>
+def fastdds_profile(heartbeat_ns=HEARTBEAT_PERIOD_NS):
+    """The Fast DDS profile (XML) whose reliable writers send a heartbeat every ``heartbeat_ns``."""
+    return f'''<?xml version="1.0" encoding="UTF-8" ?>
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
     <data_writer profile_name="fracid_reliable_writer" is_default_profile="true">
       <times>
         <heartbeatPeriod>
-          <sec>0</sec>
-          <nanosec>{HEARTBEAT_PERIOD_NS}</nanosec>
+          <sec>{int(heartbeat_ns) // 1_000_000_000}</sec>
+          <nanosec>{int(heartbeat_ns) % 1_000_000_000}</nanosec>
         </heartbeatPeriod>
       </times>
     </data_writer>
   </profiles>
 </dds>
 '''
+
+
 _PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 
 
@@ -113,9 +116,9 @@ def _fail(name, error):
     return 1
 
 
-def use_fastdds_profile(environ=os.environ, directory=None):
+def use_fastdds_profile(environ=os.environ, directory=None, heartbeat_ns=HEARTBEAT_PERIOD_NS):
     """
-    Point Fast DDS at :data:`FASTDDS_PROFILE` unless ``environ`` names a profile file; return its path.
+    Point Fast DDS at :func:`fastdds_profile` unless ``environ`` names a profile file; return its path.
 
     The file is written once into ``directory`` (the temporary directory by default) under a
     name that holds its content's hash, by a rename, so processes starting together never read
@@ -123,12 +126,13 @@ def use_fastdds_profile(environ=os.environ, directory=None):
     """
     if any(environ.get(name) for name in _PROFILE_VARIABLES):
         return None
-    digest = hashlib.sha256(FASTDDS_PROFILE.encode()).hexdigest()[:12]
+    profile = fastdds_profile(heartbeat_ns)
+    digest = hashlib.sha256(profile.encode()).hexdigest()[:12]
     path = os.path.join(directory or tempfile.gettempdir(), f'fracid-fastdds-{digest}.xml')
     if not os.path.exists(path):
         partial = f'{path}.{os.getpid()}'
         with open(partial, 'w', encoding='utf-8') as out:
-            out.write(FASTDDS_PROFILE)
+            out.write(profile)
         os.replace(partial, path)
     for name in _PROFILE_VARIABLES:
         environ[name] = path

@@ -76,7 +76,10 @@ def _power(q: float, band: tuple, order: int) -> tuple:
 
 
 def _sum_of_terms(coefficients, orders, band, order) -> tuple:
-    """:math:`\\sum_k c_k s^{q_k}` as (numerator, denominator), ascending; terms of one fractional part share a denominator."""
+    """
+    :math:`\\sum_k c_k s^{q_k}` as (numerator, denominator), ascending; the terms of one
+    fractional part share a denominator.
+    """
     by_fraction: dict = {}
     for c, q in zip(coefficients, orders):
         num, den = _power(float(q), band, order)

@@ -308,7 +308,8 @@ def initial_rest(record: Record) -> tuple[int, str | None]:
     return rest, None
 
 
-def _pre_window(record: Record, start: float, length: float, h: float, wanted: float | None) -> tuple[float, bool, str | None]:
+def _pre_window(record: Record, start: float, length: float, h: float,
+                wanted: float | None) -> tuple[float, bool, str | None]:
     """Length of the settled span used before the window (a whole number of blocks), and whether it is settled."""
     t = record.t
     ts = record.sample_time

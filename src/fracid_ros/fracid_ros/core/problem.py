@@ -633,7 +633,10 @@ class OutputProblem:
 
 
 def criterion_weights(segment: np.ndarray, criterion: str) -> np.ndarray:
-    """Residual weights of eq. 34 (``iste``: k), ISE (1) or ITSE (sqrt k), k counting each segment's rows, 1 at its last."""
+    """
+    Residual weights of eq. 34 (``iste``: k), ISE (1) or ITSE (sqrt k), k counting each
+    segment's rows, 1 at its last.
+    """
     w = np.ones(len(segment))
     if criterion == 'ise':
         return w
