@@ -9,6 +9,7 @@ packet loss and delay on the link (``tc netem``).  Skipped, with the reason, whe
 the sandbox refuses namespaces or netem.
 """
 
+import contextlib
 import json
 import pathlib
 import subprocess
@@ -92,19 +93,28 @@ def _run(*command):
     return subprocess.run(list(command), capture_output=True, text=True, timeout=30)
 
 
-@pytest.fixture
-def hosts():
-    """Two network namespaces, 10.231.x.1 and .2 on a veth pair; removed afterwards."""
+@contextlib.contextmanager
+def _namespaces():
+    """Two fresh network namespaces (their names and a tag for device names); removed afterwards."""
     tag = uuid.uuid4().hex[:6]
-    a, b = f'fx_a_{tag}', f'fx_b_{tag}'
-    va, vb = f'fxa{tag}', f'fxb{tag}'
     made = []
     try:
-        for ns in (a, b):
+        for ns in (f'fx_a_{tag}', f'fx_b_{tag}'):
             done = _run('ip', 'netns', 'add', ns)
             if done.returncode:
                 pytest.skip(f'cannot create a network namespace here: {done.stderr.strip()}')
             made.append(ns)
+        yield made[0], made[1], tag
+    finally:
+        for ns in made:
+            _run('ip', 'netns', 'del', ns)
+
+
+@pytest.fixture
+def hosts():
+    """Two network namespaces, 10.231.x.1 and .2 on a veth pair; removed afterwards."""
+    with _namespaces() as (a, b, tag):
+        va, vb = f'fxa{tag}', f'fxb{tag}'
         steps = [('ip', 'link', 'add', va, 'type', 'veth', 'peer', 'name', vb),
                  ('ip', 'link', 'set', va, 'netns', a), ('ip', 'link', 'set', vb, 'netns', b)]
         for ns, dev, addr in ((a, va, '10.231.0.1/24'), (b, vb, '10.231.0.2/24')):
@@ -117,23 +127,12 @@ def hosts():
             if done.returncode:
                 pytest.skip(f'cannot join two network namespaces ({" ".join(step)}): {done.stderr.strip()}')
         yield {'sim': (a, va), 'controller': (b, vb)}
-    finally:
-        for ns in made:
-            _run('ip', 'netns', 'del', ns)
 
 
 @pytest.fixture
 def lossy_hosts():
     """Two namespaces joined by a link in user space that loses LOSS of the frames and delays them DELAY s."""
-    tag = uuid.uuid4().hex[:6]
-    a, b = f'fx_a_{tag}', f'fx_b_{tag}'
-    made = []
-    try:
-        for ns in (a, b):
-            done = _run('ip', 'netns', 'add', ns)
-            if done.returncode:
-                pytest.skip(f'cannot create a network namespace here: {done.stderr.strip()}')
-            made.append(ns)
+    with _namespaces() as (a, b, tag):
         ends = {a: (f'fxa{tag}', '10.232.0.1/24'), b: (f'fxb{tag}', '10.232.0.2/24')}
         try:
             link = UserspaceLink(ends, loss=LOSS, delay=DELAY, seed=7).__enter__()
@@ -143,9 +142,6 @@ def lossy_hosts():
             yield {'sim': (a, ends[a][0]), 'controller': (b, ends[b][0]), 'link': link}
         finally:
             link.__exit__(None, None, None)
-    finally:
-        for ns in made:
-            _run('ip', 'netns', 'del', ns)
 
 
 def _environment(tmp_path, domain):

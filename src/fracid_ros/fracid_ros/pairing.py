@@ -1,15 +1,9 @@
 """
 The graph's samples as the recorder and the bag reader see them: message checks and pairing.
 
-``state`` (sensor_msgs/msg/JointState)
-    ``header.stamp`` = time of the sample, ``position`` = [y1, y2].
-``command`` (std_msgs/msg/Float64MultiArray)
-    ``data`` = [u1, u2], the inputs applied from that sample on.  It has no stamp: a command
-    belongs to the latest state published before it, one command per state.
-``experiment_status`` (diagnostic_msgs/msg/DiagnosticArray, transient local)
-    The status named ``relay_experiment``; ``message`` ``idle``, ``running``, ``done`` or
-    ``aborted``; the value ``t0`` is the stamp of the first sample with the relay in (``nan``
-    before any), ``t_end`` the last one (once done or aborted).
+The three topics (``state``, ``command``, ``experiment_status``) are described in
+:mod:`fracid_ros.bag_io` and ``docs/interfaces.md``.  A command has no stamp: it belongs to the
+latest state published before it, one command per state.
 
 Each message has two times: when its reader received it (the recorder's clock) and when its
 publisher sent it (DDS's source timestamp).  States and commands are paired in publish-time
