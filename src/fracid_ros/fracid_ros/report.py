@@ -6,7 +6,8 @@ The paper's pictures, for our results:
 * :func:`plot_record`: the record with t0 marked and the fitted spans shaded (Figures 3, 12);
 * :func:`plot_outputs`: measured and model outputs y1, y2 over the window (Figures 4, 5, 7, 8);
 * :func:`plot_nyquist`: Nyquist plots of the four elements, with the truth where it is known
-  and any other model set (Figures 6, 9);
+  and any other model set (Figures 6, 9), frequencies marked on the curves;
+* :func:`plot_bode`: the same as Bode plots;
 * :func:`plot_validation`: measured and model outputs of a verification (Figure 13);
 * :func:`write_identify_report`, :func:`write_compare_report`, :func:`write_validate_report`:
   ``report.md`` linking them.
@@ -23,8 +24,8 @@ from fracid_ros.core.identification import ELEMENTS
 from fracid_ros.core.record import format_time
 import numpy as np
 
-__all__ = ['percent', 'plot_nyquist', 'plot_outputs', 'plot_record', 'plot_validation', 'write_compare_report',
-           'write_identify_report', 'write_validate_report']
+__all__ = ['percent', 'plot_bode', 'plot_nyquist', 'plot_outputs', 'plot_record', 'plot_validation',
+           'write_compare_report', 'write_identify_report', 'write_validate_report']
 
 # Colours of measured data, our models, the truth and the other model sets, in that order.
 MEASURED = '#555555'
@@ -97,7 +98,8 @@ def plot_record(t, u, y, t0: float | None, path, *, title: str = 'Record', windo
 
 def plot_outputs(result, t, y, path, *, title: str = 'Measured and model outputs over the window') -> Path:
     """
-    Measured and model outputs y1, y2 over the identification window, e_t (eq. 35) in the legend.
+    Measured and model outputs y1, y2 over the identification window, each with its residual
+    (measured - model) in a panel below; e_t (eq. 35) and the fit in the legend.
 
     ``t``, ``y`` are the record's instants and measured outputs (kept for the callers; the
     result holds the relay window's samples as deviations from the steady state before it).
@@ -106,16 +108,23 @@ def plot_outputs(result, t, y, path, *, title: str = 'Measured and model outputs
     mask = np.asarray(result.block_mask, bool)
     level = np.asarray(result.steady_state['y'], dtype=float)
     tb = result.block_time[mask]
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    for i, ax in enumerate(axes):
+    fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True, gridspec_kw={'height_ratios': (3, 1, 3, 1)})
+    for i in range(2):
+        ax, below = axes[2 * i], axes[2 * i + 1]
         fit = result.fits[f'y{i + 1}']
-        ax.plot(tb, result.block_outputs[mask, i] + level[i], color=MEASURED, lw=1.6, label='measured')
-        ax.plot(tb, result.block_model[mask, i] + level[i], '--', color=MODEL, lw=1.2,
+        measured = result.block_outputs[mask, i] + level[i]
+        model = result.block_model[mask, i] + level[i]
+        ax.plot(tb, measured, color=MEASURED, lw=1.6, label='measured')
+        ax.plot(tb, model, '--', color=MODEL, lw=1.2,
                 label=f'model ({fit.structure}), e_t = {fit.e_t:.3g}, fit {fit.fit_percent:.2f} %')
         ax.set_ylabel(f'y{i + 1}')
         ax.grid(alpha=0.3)
         _legend_above(ax, ncol=2)
-    axes[1].set_xlabel('t (s); the samples of the relay window')
+        below.plot(tb, measured - model, color=MODEL, lw=0.8)
+        below.axhline(0.0, color='k', lw=0.5)
+        below.set_ylabel(f'y{i + 1} residual')
+        below.grid(alpha=0.3)
+    axes[-1].set_xlabel('t (s); the samples of the relay window')
     fig.suptitle(title)
     fig.tight_layout()
     return _save(fig, path)
@@ -133,7 +142,17 @@ def _frequencies(model, reference=None) -> np.ndarray:
         mag = np.abs(model.frequency_response(w))
         below = np.flatnonzero(mag < 0.05 * mag[0])
         w_c = float(w[below[0]]) if below.size else 10.0
-    return np.linspace(0.0, 1.5 * w_c, 800)
+    # Even steps show the curve's shape; logarithmic ones resolve a resonance or a slow mode far
+    # below w_c (a lightly damped peak spans a relative width of about twice its damping).
+    top = 1.5 * w_c
+    return np.unique(np.concatenate([np.linspace(0.0, top, 800), np.geomspace(1e-3 * top, top, 1600)]))
+
+
+def _marks(w_max: float) -> np.ndarray:
+    """Frequencies 1, 2, 5 times a power of ten below ``w_max``, at most six, the largest ones."""
+    low = math.floor(math.log10(w_max)) - 3
+    nice = np.array([m * 10.0 ** e for e in range(low, low + 5) for m in (1.0, 2.0, 5.0)])
+    return nice[nice <= w_max][-6:]
 
 
 def plot_nyquist(models: dict, path, *, truth: dict | None = None, others: dict | None = None,
@@ -150,7 +169,7 @@ def plot_nyquist(models: dict, path, *, truth: dict | None = None, others: dict 
     for ax, g in zip(axes.ravel(), ELEMENTS):
         ref = truth[g] if truth else None
         w = _frequencies(models[g], ref)
-        heading = f'{g}(jw), w = 0 .. {w[-1]:.3g} rad/s'
+        heading = f'{g}(jw), w = 0 .. {w[-1]:.3g} rad/s (marks: w in rad/s)'
         if truth:
             z = truth[g].frequency_response(w)
             ax.plot(z.real, z.imag, color=TRUTH, lw=2.4, alpha=0.6, label='true')
@@ -165,6 +184,12 @@ def plot_nyquist(models: dict, path, *, truth: dict | None = None, others: dict 
         z = models[g].frequency_response(w)
         ax.plot(z.real, z.imag, '--', color=MODEL, lw=1.4, label=label)
         ax.plot([z.real[0]], [z.imag[0]], 's', color=MODEL, ms=4, label=f'{label} at w = 0 (static gain)')
+        marks = _marks(float(w[-1]))
+        zm = models[g].frequency_response(marks)
+        ax.plot(zm.real, zm.imag, '.', color=MODEL, ms=6)
+        for wm, point in zip(marks, zm):
+            ax.annotate(f'{wm:g}', (point.real, point.imag), textcoords='offset points', xytext=(4, 3),
+                        fontsize=7, color=MODEL)
         ax.axhline(0, color='k', lw=0.5)
         ax.axvline(0, color='k', lw=0.5)
         ax.set_title(heading, fontsize=9)
@@ -177,6 +202,47 @@ def plot_nyquist(models: dict, path, *, truth: dict | None = None, others: dict 
     fig.suptitle(title)
     rows = math.ceil(len(names) / 3)
     fig.tight_layout(rect=(0, 0.025 * rows + 0.01, 1, 1))
+    return _save(fig, path)
+
+
+def plot_bode(models: dict, path, *, truth: dict | None = None, others: dict | None = None,
+              label: str = 'identified', title: str = 'Bode plots of the four elements') -> Path:
+    """
+    Gain (dB) and phase (deg, the dead time in it) of g11, g12, g21, g22, from 1e-3 to 3 times
+    w_c (the truth's when given), beside :func:`plot_nyquist`: the same models and legend.
+    """
+    from fracid_ros.offline import crossover
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, 4, figsize=(14, 6.5), sharex='col')
+    for k, g in enumerate(ELEMENTS):
+        ref = truth[g] if truth else None
+        w_c = (crossover(ref) if ref is not None else None) or crossover(models[g])
+        top = 3.0 * (w_c or float(_frequencies(models[g], ref)[-1]))
+        w = np.geomspace(1e-3 * top, top, 1500)
+        curves = []
+        if truth:
+            curves.append(('true', truth[g], dict(color=TRUTH, lw=2.4, alpha=0.6)))
+        for j, (name, other) in enumerate((others or {}).items()):
+            curves.append((name, other[g], dict(color=OTHERS[j % len(OTHERS)], lw=1.5, ls=':')))
+        curves.append((label, models[g], dict(color=MODEL, lw=1.4, ls='--')))
+        for name, model, style in curves:
+            z = model.frequency_response(w)
+            with np.errstate(divide='ignore'):
+                axes[0, k].semilogx(w, 20.0 * np.log10(np.abs(z)), label=name, **style)
+            axes[1, k].semilogx(w, np.degrees(np.unwrap(np.angle(z))), **style)
+        if w_c is not None:
+            for ax in axes[:, k]:
+                ax.axvline(w_c, color='k', lw=0.6, ls='--')
+        axes[0, k].set_title(f'{g}(jw)' + (f'; w_c = {w_c:.3g} rad/s' if w_c else ''), fontsize=9)
+        axes[0, k].set_ylabel(f'|{g}(jw)| (dB)')
+        axes[1, k].set_ylabel(f'arg {g}(jw) (deg)')
+        axes[1, k].set_xlabel('w (rad/s)')
+        for ax in axes[:, k]:
+            ax.grid(alpha=0.3, which='both')
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, names, loc='lower center', ncol=len(names), fontsize=8, frameon=False)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
     return _save(fig, path)
 
 
@@ -232,7 +298,7 @@ def write_identify_report(directory, data, result, *, truth: dict | None = None,
                           comparison: dict | None = None, labels: dict | None = None,
                           label: str = 'identified', command: str = '') -> Path:
     """
-    Write ``record.png``, ``outputs.png``, ``nyquist.png`` and ``report.md`` into ``directory``.
+    Write ``record.png``, ``outputs.png``, ``nyquist.png``, ``bode.png`` and ``report.md`` into ``directory``.
 
     ``data`` is the :class:`fracid_ros.offline.Data` read; ``truth``, ``others`` as for
     :func:`plot_nyquist`; ``comparison`` a :func:`fracid_ros.offline.compare` result for the
@@ -245,6 +311,7 @@ def write_identify_report(directory, data, result, *, truth: dict | None = None,
                 segments=result.segments)
     plot_outputs(result, data.t, data.y, directory / 'outputs.png')
     plot_nyquist(result.models, directory / 'nyquist.png', truth=truth, others=others, label=label)
+    plot_bode(result.models, directory / 'bode.png', truth=truth, others=others, label=label)
     lines = [f'# Identification of {data.path.name}', '']
     if command:
         lines += ['```sh', command, '```', '']
@@ -288,7 +355,8 @@ def write_identify_report(directory, data, result, *, truth: dict | None = None,
     lines += ['', '## Figures', '',
               '![The record, t0 and the identification window](record.png)', '',
               '![Measured and model outputs over the window](outputs.png)', '',
-              '![Nyquist plots of the four elements](nyquist.png)', '']
+              '![Nyquist plots of the four elements](nyquist.png)', '',
+              '![Bode plots of the four elements](bode.png)', '']
     path = directory / 'report.md'
     path.write_text('\n'.join(lines))
     return path
@@ -297,7 +365,8 @@ def write_identify_report(directory, data, result, *, truth: dict | None = None,
 def write_compare_report(directory, data, comparison: dict, candidates: dict, labels: dict, truth: dict, *,
                          ours: str, result=None, printed: dict | None = None, command: str = '') -> Path:
     """
-    Write ``nyquist.png``, ``record.png`` (and ``outputs.png`` of our fit) and ``report.md`` of a comparison.
+    Write ``nyquist.png``, ``bode.png``, ``record.png`` (and ``outputs.png`` of our fit) and ``report.md``
+    of a comparison.
 
     ``candidates`` maps a method name to its four models, ``labels`` to its legend label;
     ``ours`` names our method (drawn as the main curve); ``result`` is our identification when
@@ -311,6 +380,9 @@ def write_compare_report(directory, data, comparison: dict, candidates: dict, la
     plot_nyquist(candidates[ours], directory / 'nyquist.png', truth=truth, label=labels[ours],
                  others={labels[n]: m for n, m in candidates.items() if n != ours},
                  title='Nyquist plots: the truth and every model set')
+    plot_bode(candidates[ours], directory / 'bode.png', truth=truth, label=labels[ours],
+              others={labels[n]: m for n, m in candidates.items() if n != ours},
+              title='Bode plots: the truth and every model set')
     lines = [f'# Comparison on {data.path.name}', '']
     if command:
         lines += ['```sh', command, '```', '']
@@ -327,7 +399,8 @@ def write_compare_report(directory, data, comparison: dict, candidates: dict, la
     for name, models in candidates.items():
         lines += [f'{labels[name]}:', '', '```text'] + [models[g].format(g) for g in ELEMENTS] + ['```', '']
     lines += ['## Figures', '', '![The record](record.png)', '',
-              '![Nyquist plots of the four elements](nyquist.png)', '']
+              '![Nyquist plots of the four elements](nyquist.png)', '',
+              '![Bode plots of the four elements](bode.png)', '']
     if result is not None:
         plot_outputs(result, data.t, data.y, directory / 'outputs.png')
         lines += ['![Measured and model outputs over the window](outputs.png)', '']

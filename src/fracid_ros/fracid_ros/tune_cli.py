@@ -5,7 +5,8 @@ Reads the model JSON (``fracid identify --json``), the loops as they run now fro
 preset (``--preset g1|g2|trms``) or a relay_pid parameter file (``--params FILE.yaml``), designs
 both PIDs jointly on the model (:func:`fracid_ros.core.tuning.design`), and prints the old, the
 BLT reference and the new gains with their predicted Ms, IAE and overshoot.  ``--json OUT``
-writes the result, ``--figure PNG`` the predicted step responses before and after.
+writes the result, ``--figure PNG`` the predicted step responses before and after, and each
+loop's |S(jw)| (the other loop closed) with the Ms limit.
 
 Exit status: 0 when the new gains meet every constraint, 1 when they do not (printed with the
 reasons; the JSON is still written, marked ``"ok": false``), 2 for bad input.
@@ -79,7 +80,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument('--seed', type=int, default=0, help='seed of the search (default 0)')
     parser.add_argument('--maxiter', type=int, default=60, help='generations of the search (default 60)')
     parser.add_argument('--json', type=Path, metavar='OUT', help='write the result here')
-    parser.add_argument('--figure', type=Path, metavar='PNG', help='plot the predicted step responses')
+    parser.add_argument('--figure', type=Path, metavar='PNG',
+                        help="plot the predicted step responses and each loop's |S(jw)| with the Ms limit")
     return parser
 
 
@@ -211,12 +213,19 @@ def report(result: tuning.TuningResult, source: str, loops: tuning.LoopSettings)
     return '\n'.join(lines)
 
 
-def plot(result: tuning.TuningResult, loops: tuning.LoopSettings, path: Path, title: str = '') -> None:
-    """The predicted step responses (outputs and inputs of both loops) of the old, BLT and new gains."""
+def plot(result: tuning.TuningResult, loops: tuning.LoopSettings, path: Path, title: str = '',
+         models: dict | None = None, ms_max: float | None = None) -> None:
+    """
+    The predicted step responses (outputs and inputs of both loops) of the old, BLT and new gains;
+    with ``models``, each loop's |S(jw)| (the other loop closed) below them, ``ms_max`` marked.
+    """
     import matplotlib
     matplotlib.use('Agg')
     from matplotlib import pyplot as plt
-    fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True, constrained_layout=True)
+    rows = 3 if models is not None else 2
+    fig, axes = plt.subplots(rows, 2, figsize=(11, 3.3 * rows), constrained_layout=True)
+    for i in range(2):
+        axes[0, i].sharex(axes[1, i])
     cases = [('old', result.old, 'tab:gray', '--'), ('BLT', result.reference, 'tab:orange', '-.'),
              ('new', result.new, 'tab:blue', '-')]
     first = result.new.response
@@ -246,8 +255,24 @@ def plot(result: tuning.TuningResult, loops: tuning.LoopSettings, path: Path, ti
             if math.isfinite(v):
                 ax.axhline(v, color='r', lw=0.8, ls=':')
         ax.set_title(f'loop {i + 1}: u{inp + 1} (deviation)')
-        ax.set_xlabel('t [s]')
+        ax.set_xlabel('t (s)')
         ax.grid(alpha=0.3)
+    if models is not None:
+        for label, ev, color, style in cases:
+            if ev is None:
+                continue
+            w, *sens = tuning.sensitivity_curves(models, loops, ev.pids)
+            for i in range(2):
+                axes[2, i].loglog(w, sens[i], style, color=color, lw=1.2,
+                                  label=f'{label}: Ms {ev.robustness.ms[i]:.2f}')
+        for i in range(2):
+            ax = axes[2, i]
+            if ms_max is not None:
+                ax.axhline(ms_max, color='r', lw=0.8, ls=':', label=f'Ms limit {ms_max:g}')
+            ax.set_title(f'loop {i + 1}: |S(jw)|, the other loop closed')
+            ax.set_xlabel('w (rad/s)')
+            ax.legend(fontsize=8, loc='best')
+            ax.grid(alpha=0.3, which='both')
     fig.suptitle(title or 'predicted setpoint steps on the identified model', fontsize=11)
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -279,7 +304,8 @@ def tune(args) -> int:
         out['loops'] = source
         args.json.write_text(json.dumps(out, indent=2) + '\n')
     if args.figure:
-        plot(result, loops, args.figure, f'{args.model.name}: predicted steps ({source})')
+        plot(result, loops, args.figure, f'{args.model.name}: predicted steps ({source})', models=models,
+             ms_max=args.ms_max)
     return 0 if result.ok else 1
 
 

@@ -72,7 +72,8 @@ def test_identify_writes_the_report(g1_bag, tmp_path, capsys):
     assert re.search(r'^# against G1 \(exact elements\): e_f \(eq. 36\) g11 0.00 %, g12 0.00 %, g21 0.00 %, '
                      r'g22 0.00 %; static gain g11 0.00 %', printed, re.M)
     assert f'# report: {report / "report.md"}' in printed
-    assert sorted(p.name for p in report.iterdir()) == ['nyquist.png', 'outputs.png', 'record.png', 'report.md']
+    assert sorted(p.name for p in report.iterdir()) == ['bode.png', 'nyquist.png', 'outputs.png', 'record.png',
+                                                        'report.md']
     for png in report.glob('*.png'):
         assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and png.stat().st_size > 30_000
     md = (report / 'report.md').read_text()
@@ -80,6 +81,7 @@ def test_identify_writes_the_report(g1_bag, tmp_path, capsys):
     assert all(line in md for line in G1_MODELS)
     assert '![The record, t0 and the identification window](record.png)' in md
     assert '![Nyquist plots of the four elements](nyquist.png)' in md
+    assert '![Bode plots of the four elements](bode.png)' in md
     assert '| y1 | fo1 | 100.00 |' in md and 'None: the record supports the model.' in md
     assert re.search(r'\| fracid \(fo1\) \| [0-9.e-]+ \| [0-9.e-]+ \| [0-9.e-]+ \| [0-9.e-]+ \|', md)
     assert '- Record: ' in md and 't0 = 300 s (/g1/state, /g1/command, /g1/experiment_status)' in md
@@ -257,7 +259,8 @@ def test_compare_on_a_bag(g1_bag, tmp_path, capsys):
     assert data['methods']['paper.proposed']['printed_e_f']['g11'] == 4.5087
     md = (report / 'report.md').read_text()
     assert md.startswith('# Comparison on g1_run') and '| Table 2, proposed | 4.51 | 7.72 | 6.44 | 4.41 |' in md
-    assert sorted(p.name for p in report.iterdir()) == ['nyquist.png', 'outputs.png', 'record.png', 'report.md']
+    assert sorted(p.name for p in report.iterdir()) == ['bode.png', 'nyquist.png', 'outputs.png', 'record.png',
+                                                        'report.md']
 
 
 # --------------------------------------------------------------------------- the sample bags
@@ -285,7 +288,8 @@ def test_every_sample_bag_identifies_validates_and_compares(bag, tmp_path, capsy
     printed = capsys.readouterr().out
     assert code in (0, 1)
     assert len(re.findall(r'^g(11|12|21|22)\(s\) = \S+ / ', printed, re.M)) == 4
-    assert sorted(p.name for p in report.iterdir()) == ['nyquist.png', 'outputs.png', 'record.png', 'report.md']
+    assert sorted(p.name for p in report.iterdir()) == ['bode.png', 'nyquist.png', 'outputs.png', 'record.png',
+                                                        'report.md']
     if code == 1:
         assert not model.exists()
         return

@@ -2,6 +2,7 @@
 
 import argparse
 import json
+import struct
 
 from fracid_ros import tune_cli
 from fracid_ros.core.identification import identify
@@ -42,6 +43,9 @@ def test_tune_prints_old_blt_and_new_gains_and_writes_json_and_figure(g1_model, 
     assert max(data['new']['robustness']['ms']) <= 1.6
     assert data['new']['iae_total'] < data['reference']['iae_total'] < data['old']['iae_total']
     assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    # three rows (steps, inputs, |S| with the Ms limit) at 110 dpi: 11 x 9.9 in
+    width, height = struct.unpack('>II', png.read_bytes()[16:24])
+    assert (width, height) == (1210, 1089)
 
 
 def test_tune_reads_a_relay_pid_parameter_file_and_reports_an_unmet_limit(g1_model, tmp_path, capsys):

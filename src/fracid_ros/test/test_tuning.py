@@ -93,6 +93,22 @@ def test_ms_of_an_integral_loop_on_a_first_order_lag_is_the_closed_form(k):
     assert rob.stable and rob.unstable_poles == 0
 
 
+def test_the_sensitivity_curves_peak_at_the_robustness_ms_and_follow_the_closed_form_at_low_frequency():
+    # The sampled loop of an integral controller on a lag: |S| = |1 / (1 + L)| -> w / k at low w.
+    lag = FractionalModel.single_pole(1.0, 1.0, 1.0, 1.0)
+    loops = tuning.LoopSettings(H, (tuning.PidSettings(0.0, 0.4), tuning.PidSettings(0.1, 0.2)))
+    models = decoupled(lag, lag)
+    w, s1, s2 = tuning.sensitivity_curves(models, loops)
+    rob = tuning.robustness(models, loops)
+    for s, ms in zip((s1, s2), rob.ms):
+        assert s.shape == w.shape and np.nanmax(s) <= ms <= 1.001 * np.nanmax(s)
+    low = w < 1e-3
+    np.testing.assert_allclose(s1[low], w[low] / 0.4, rtol=1e-2)
+    # other PIDs than the loops' own
+    _, other, _ = tuning.sensitivity_curves(models, loops, (tuning.PidSettings(0.0, 0.8), loops.pids[1]))
+    np.testing.assert_allclose(other[low], w[low] / 0.8, rtol=1e-2)
+
+
 def exact_pulses(element, h, samples):
     t = np.arange(samples + 1) * h - element.delay
     s = np.where(t > 0, element.step_response(np.maximum(t, 0.0)), 0.0)

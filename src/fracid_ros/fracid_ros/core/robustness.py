@@ -49,7 +49,7 @@ from fracid_ros.core.pid import LoopSettings
 from fracid_ros.core.pid import PidSettings
 
 __all__ = ['ALIAS_TERMS', 'ELEMENTS', 'FrequencyData', 'Robustness', 'frequency_grid', 'lcm_max',
-           'pid_frequency_response', 'robustness', 'sampled_frequency_response']
+           'pid_frequency_response', 'robustness', 'sampled_frequency_response', 'sensitivity_curves']
 
 ELEMENTS = ('g11', 'g12', 'g21', 'g22')
 #: Alias terms K of the sampled frequency response on each side of the base band (Richardson with 2K).
@@ -289,6 +289,22 @@ def robustness(models, loops: LoopSettings, data: FrequencyData | None = None, r
     n_unstable = int(round(z))
     return Robustness(tuple(ms), tuple(wp), bool(n_unstable == 0 and abs(z - n_unstable) < 0.25
                                                  and all(math.isfinite(v) for v in ms)), n_unstable, ms_mimo)
+
+
+def sensitivity_curves(models, loops: LoopSettings, pids=None, data: FrequencyData | None = None) -> tuple:
+    """
+    ``(w, |S_1(jw)|, |S_2(jw)|)``: each loop's sensitivity with the other loop closed, on the grid
+    of :func:`robustness` (its peaks are ``Robustness.ms`` before their refinement); ``pids``
+    replace ``loops.pids``.
+    """
+    models = _check_models(models)
+    h = loops.sample_time
+    if data is None:
+        data = FrequencyData.build(models, loops.pairing, h)
+    p1, p2 = loops.pids if pids is None else pids
+    s1, s2, _ = _sensitivities(data.g, pid_frequency_response(p1, data.w, h)[None],
+                               pid_frequency_response(p2, data.w, h)[None])
+    return data.w, s1[0], s2[0]
 
 
 def lcm_max(models, loops: LoopSettings, data: FrequencyData | None = None, continuous: bool = False) -> float:

@@ -53,6 +53,7 @@ from fracid_ros.core.robustness import lcm_max
 from fracid_ros.core.robustness import pid_frequency_response
 from fracid_ros.core.robustness import robustness
 from fracid_ros.core.robustness import sampled_frequency_response
+from fracid_ros.core.robustness import sensitivity_curves
 from fracid_ros.core.sampled_plant import OVERSAMPLE
 from fracid_ros.core.sampled_plant import SampledPlant
 from fracid_ros.core.sampled_plant import step_response_points
@@ -63,7 +64,7 @@ __all__ = [
     'Robustness', 'SampledPlant', 'StepSequence', 'TuningResult', 'blt', 'design', 'evaluate',
     'frequency_grid', 'lcm_max', 'models_from_parameters', 'performance', 'performance_arrays',
     'performance_from_record', 'pid_frequency_response', 'relay_pid_parameters', 'relay_ultimate',
-    'robustness', 'sampled_frequency_response', 'simulate_loops', 'step_response_points',
+    'robustness', 'sampled_frequency_response', 'sensitivity_curves', 'simulate_loops', 'step_response_points',
     'ultimate_from_model', 'ziegler_nichols',
 ]
 
