@@ -100,12 +100,12 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import get_typestore
 from rosbags.typesys import Stores
 
-__all__ = ['BadMessageError', 'BagTopic', 'BagWriter', 'COMMAND', 'MSGTYPES',
-           'NoRelaySwitchError', 'PAIRING_CLOCKS', 'PAIRING_CLOCK_KEY', 'Recovery', 'STATE',
-           'STATUS', 'STATUS_NAME', 'Samples', 'TOPICS', 'bag_summary', 'bag_topics', 'bridged',
-           'checked_record', 'command_sample', 'create_bag', 'pair_samples', 'pairing_key', 'pairing_order',
-           'read_messages', 'read_record', 'read_signals', 'record_from_samples', 'recover_bag',
-           'relay_status', 'state_sample', 'status_time', 'topic_names']
+__all__ = ['BadMessageError', 'BagTopic', 'BagWriter', 'COMMAND', 'MSGTYPES', 'NoRelaySwitchError',
+           'PAIRING_CLOCKS', 'PAIRING_CLOCK_KEY', 'Recovery', 'STATE', 'STATUS', 'STATUS_NAME',
+           'Samples', 'TOPICS', 'bag_summary', 'bag_topics', 'bridged', 'checked_record',
+           'command_sample', 'create_bag', 'output_names', 'pair_samples', 'pairing_key',
+           'pairing_order', 'read_messages', 'read_record', 'read_signals', 'record_from_samples',
+           'recover_bag', 'relay_status', 'state_sample', 'status_time', 'topic_names']
 
 # ------------------------------------------------------------------------------ writing
 @functools.lru_cache(maxsize=None)
@@ -651,6 +651,33 @@ def read_signals(path: str | Path, namespace: str | None = None, *,
     except NoRelaySwitchError as exc:
         return exc.samples, None
     return Samples(record.t, record.u, record.y), record.t0
+
+
+def output_names(path: str | Path, namespace: str | None = None, *,
+                 topics: Mapping[str, str] | None = None) -> tuple[str, str] | None:
+    """
+    The names the plant gives its two outputs: the ``name`` of the first ``state`` that has two
+    different, non-empty ones (``('pitch', 'yaw')`` for the TRMS); None when no state has.
+
+    Reads states only until it finds them.  :raises InvalidRecordError: as :func:`read_record`.
+    """
+    path = Path(path)
+    reader = _open_reader(path)
+    try:
+        found = _select(path, reader.connections, namespace, topics, need_status=False)
+        try:
+            for conn, _timestamp, raw in reader.messages(connections=found[STATE]):
+                try:
+                    names = [str(n) for n in _decode(raw, conn.msgtype).name]
+                except SerdeError:
+                    continue
+                if len(names) == 2 and all(names) and names[0] != names[1]:
+                    return names[0], names[1]
+        except _BAG_ERRORS as exc:
+            raise InvalidRecordError(f'{path}: the bag is truncated or corrupt ({_reason(exc)})') from exc
+    finally:
+        reader.close()
+    return None
 
 
 @dataclass(frozen=True)

@@ -84,6 +84,7 @@ class Data:
     t0: float | None
     record: Record | None = field(repr=False)
     topics: dict = field(default_factory=dict)      # bags: role -> topic read
+    names: tuple = ('y1', 'y2')                     # the outputs' names (a bag's JointState names)
 
     @property
     def sample_time(self) -> float:
@@ -216,18 +217,19 @@ def _load_bag(path: Path, namespace, topics, t0, need_relay, max_samples, max_by
     if states > max_samples:
         raise InputTooLargeError(f'{path}: {read[bag_io.STATE]} holds {states} states; a record of at most '
                                  f'{max_samples} samples is read', 'samples')
+    names = bag_io.output_names(path, namespace, topics=topics) or ('y1', 'y2')
     if need_relay or t0 is not None:
         record = bag_io.read_record(path, namespace, topics=topics, t0=t0)
-        return Data(path, 'bag', record.t, record.u, record.y, record.t0, record, read)
+        return Data(path, 'bag', record.t, record.u, record.y, record.t0, record, read, names)
     samples, found_t0 = bag_io.read_signals(path, namespace, topics=topics)
     if found_t0 is not None:
         record = bag_io.record_from_samples(samples, found_t0, what=str(path))
-        return Data(path, 'bag', record.t, record.u, record.y, record.t0, record, read)
+        return Data(path, 'bag', record.t, record.u, record.y, record.t0, record, read, names)
     if len(samples) < 2:
         bag_io.record_from_samples(samples, 0.0, what=str(path))     # raises: too few samples
     data = np.column_stack([samples.t, samples.u, samples.y])
     t, u, y = _checked(path, data)
-    return Data(path, 'bag', t, u, y, None, None, read)
+    return Data(path, 'bag', t, u, y, None, None, read, names)
 
 
 # ------------------------------------------------------------------------------ model files

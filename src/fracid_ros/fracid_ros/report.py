@@ -59,8 +59,14 @@ def _save(fig, path: Path) -> Path:
 
 
 # ------------------------------------------------------------------------------ figures
+def _named(names, i: int) -> str:
+    """'y1' or, when the plant names its outputs, 'pitch (y1)'."""
+    name = names[i] if names else f'y{i + 1}'
+    return name if name == f'y{i + 1}' else f'{name} (y{i + 1})'
+
+
 def plot_record(t, u, y, t0: float | None, path, *, title: str = 'Record', window=None,
-                segments=()) -> Path:
+                segments=(), names=('y1', 'y2')) -> Path:
     """
     The record: outputs above, inputs below, t0 marked, the identification window shaded.
 
@@ -73,8 +79,9 @@ def plot_record(t, u, y, t0: float | None, path, *, title: str = 'Record', windo
     for ax, values, name in ((axes[0], y, 'y'), (axes[1], u, 'u')):
         for i in range(2):
             ax.plot(t, values[:, i], lw=0.9, color=(MODEL, TRUTH)[i],
-                    label=f'loop {i + 1}: y{i + 1}, u{i + 1}' if name == 'y' else None)
-        ax.set_ylabel('outputs y1, y2' if name == 'y' else 'inputs u1, u2 (applied)')
+                    label=f'{_named(names, i)}, u{i + 1}' if name == 'y' else None)
+        ax.set_ylabel('outputs ' + ', '.join(_named(names, i) for i in range(2)) if name == 'y'
+                      else 'inputs u1, u2 (applied)')
         ax.grid(alpha=0.3)
     for ax in axes:
         for seg in segments:
@@ -96,7 +103,8 @@ def plot_record(t, u, y, t0: float | None, path, *, title: str = 'Record', windo
     return _save(fig, path)
 
 
-def plot_outputs(result, t, y, path, *, title: str = 'Measured and model outputs over the window') -> Path:
+def plot_outputs(result, t, y, path, *, title: str = 'Measured and model outputs over the window',
+                 names=('y1', 'y2')) -> Path:
     """
     Measured and model outputs y1, y2 over the identification window, each with its residual
     (measured - model) in a panel below; e_t (eq. 35) and the fit in the legend.
@@ -117,12 +125,12 @@ def plot_outputs(result, t, y, path, *, title: str = 'Measured and model outputs
         ax.plot(tb, measured, color=MEASURED, lw=1.6, label='measured')
         ax.plot(tb, model, '--', color=MODEL, lw=1.2,
                 label=f'model ({fit.structure}), e_t = {fit.e_t:.3g}, fit {fit.fit_percent:.2f} %')
-        ax.set_ylabel(f'y{i + 1}')
+        ax.set_ylabel(_named(names, i))
         ax.grid(alpha=0.3)
         _legend_above(ax, ncol=2)
         below.plot(tb, measured - model, color=MODEL, lw=0.8)
         below.axhline(0.0, color='k', lw=0.5)
-        below.set_ylabel(f'y{i + 1} residual')
+        below.set_ylabel('residual')
         below.grid(alpha=0.3)
     axes[-1].set_xlabel('t (s); the samples of the relay window')
     fig.suptitle(title)
@@ -254,7 +262,7 @@ def percent(x) -> str:
 
 
 def plot_validation(validation, path, *, title: str = 'Verification: measured and model outputs',
-                    t0: float | None = None) -> Path:
+                    t0: float | None = None, names=('y1', 'y2')) -> Path:
     """Measured and model outputs over the record, the compared span shaded, errors in the legend."""
     plt = _pyplot()
     v = validation
@@ -268,7 +276,7 @@ def plot_validation(validation, path, *, title: str = 'Verification: measured an
             ax.axvspan(v.span[0], v.span[1], color='#7fb2ff', alpha=0.2, lw=0, label='compared span')
         if t0 is not None:
             ax.axvline(t0, color='k', ls='--', lw=1.0, label=f't0 = {format_time(t0)} s')
-        ax.set_ylabel(f'y{i + 1}')
+        ax.set_ylabel(_named(names, i))
         ax.grid(alpha=0.3)
         _legend_above(ax, ncol=4)
     axes[1].set_xlabel('t (s)')
@@ -308,8 +316,8 @@ def write_identify_report(directory, data, result, *, truth: dict | None = None,
     directory.mkdir(parents=True, exist_ok=True)
     plot_record(data.t, data.u, data.y, data.t0, directory / 'record.png',
                 title=f'Record {data.path.name}', window=(result.window_start, result.window),
-                segments=result.segments)
-    plot_outputs(result, data.t, data.y, directory / 'outputs.png')
+                segments=result.segments, names=data.names)
+    plot_outputs(result, data.t, data.y, directory / 'outputs.png', names=data.names)
     plot_nyquist(result.models, directory / 'nyquist.png', truth=truth, others=others, label=label)
     plot_bode(result.models, directory / 'bode.png', truth=truth, others=others, label=label)
     lines = [f'# Identification of {data.path.name}', '']
@@ -376,7 +384,7 @@ def write_compare_report(directory, data, comparison: dict, candidates: dict, la
     directory.mkdir(parents=True, exist_ok=True)
     window = (result.window_start, result.window) if result is not None else None
     plot_record(data.t, data.u, data.y, data.t0, directory / 'record.png', title=f'Record {data.path.name}',
-                window=window, segments=result.segments if result is not None else ())
+                window=window, segments=result.segments if result is not None else (), names=data.names)
     plot_nyquist(candidates[ours], directory / 'nyquist.png', truth=truth, label=labels[ours],
                  others={labels[n]: m for n, m in candidates.items() if n != ours},
                  title='Nyquist plots: the truth and every model set')
@@ -402,7 +410,7 @@ def write_compare_report(directory, data, comparison: dict, candidates: dict, la
               '![Nyquist plots of the four elements](nyquist.png)', '',
               '![Bode plots of the four elements](bode.png)', '']
     if result is not None:
-        plot_outputs(result, data.t, data.y, directory / 'outputs.png')
+        plot_outputs(result, data.t, data.y, directory / 'outputs.png', names=data.names)
         lines += ['![Measured and model outputs over the window](outputs.png)', '']
     path = directory / 'report.md'
     path.write_text('\n'.join(lines))

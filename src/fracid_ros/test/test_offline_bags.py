@@ -303,3 +303,16 @@ def test_every_sample_bag_identifies_validates_and_compares(bag, tmp_path, capsy
         assert main(['compare', str(bag), '--plant', plant, '--model', str(model), '--json', str(out)]) in (0, 1)
         methods = json.loads(out.read_text())['methods']
         assert all(v is None or v >= 0 for v in methods['fracid']['e_f'].values())
+
+
+def test_the_outputs_take_the_names_the_plant_gives_them(tmp_path):
+    trms = [b for b in SAMPLE_BAGS if 'trms' in b.name]
+    if not trms:
+        pytest.skip('no TRMS sample bag in bags/')
+    data = load_data(trms[0])
+    assert data.names == ('pitch', 'yaw')
+    assert load_data(next(b for b in SAMPLE_BAGS if '_g1_' in b.name)).names == ('y1', 'y2')
+    # the figures label them so
+    from fracid_ros.report import _named
+    assert [_named(data.names, i) for i in range(2)] == ['pitch (y1)', 'yaw (y2)']
+    assert [_named(('y1', 'y2'), i) for i in range(2)] == ['y1', 'y2']
