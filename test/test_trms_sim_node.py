@@ -305,6 +305,9 @@ def test_lockstep_publishes_clock_and_a_sim_time_node_follows_it(ros_context, sp
         t_last = (n - 1) * 250_000_000
         assert wait(lambda: follower.get_clock().now().nanoseconds == t_last, 5.0), (
             f'follower at {follower.get_clock().now().nanoseconds} ns, sim at {t_last}')
+        # The follower's time source and this subscription take /clock each on its own: the
+        # last message may reach one before the other (measured: 1 s of sim apart, suite load).
+        assert wait(lambda: clocks and clocks[-1] == t_last, 5.0), clocks[-3:]
     stamps = [s[0] for s in driver.states]
     # Every /clock message carries a state's stamp, in order, and the last one is the sample
     # the sim waits at.  Not every sample's clock arrives: /clock is reliable with depth 1 (only
