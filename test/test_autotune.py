@@ -34,9 +34,9 @@ from rclpy.qos import ReliabilityPolicy
 from relay_pid.relay_pid_node import RelayPidNode
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+from trms_sim.testing import flat_parameters
 from trms_sim.trms_sim_node import TrmsSimNode
 
-from parameter_files import flat_parameters
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SIM_CONFIG = ROOT / 'src' / 'trms_sim' / 'config' / 'trms_sim_g1.yaml'

@@ -30,7 +30,6 @@ from fracid_ros.recorder_node import RecorderNode
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
-from parameter_files import flat_parameters
 import pytest
 from rcl_interfaces.srv import ListParameters
 from rclpy.exceptions import InvalidParameterValueException
@@ -48,6 +47,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trms_sim.plants import make_plant
+from trms_sim.testing import flat_parameters
 from trms_sim.trms_sim_node import TrmsSimNode
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]

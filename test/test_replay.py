@@ -29,7 +29,6 @@ from fracid_ros.core.models import FractionalModel
 from fracid_ros.identifier_node import IdentifierNode
 from fracid_ros.recorder_node import RecorderNode
 import numpy as np
-from parameter_files import flat_parameters
 import pytest
 from rcl_interfaces.msg import ParameterEvent
 from rclpy.node import Node
@@ -46,6 +45,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trms_sim.linear import plant_spec
 from trms_sim.plants import make_plant
+from trms_sim.testing import flat_parameters
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PID_CONFIG = ROOT / 'src' / 'relay_pid' / 'config' / 'g1.yaml'

@@ -21,7 +21,6 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
-from parameter_files import flat_parameters
 import pytest
 from rcl_interfaces.srv import SetParameters
 from rcl_interfaces.srv import SetParametersAtomically
@@ -44,8 +43,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trms_sim.plants import make_plant
+from trms_sim.testing import flat_parameters
 
-CONFIG = pathlib.Path(__file__).resolve().parents[1] / 'src' / 'relay_pid' / 'config'
+CONFIG = pathlib.Path(__file__).resolve().parents[1] / 'config'
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)

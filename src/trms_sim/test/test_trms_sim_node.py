@@ -36,10 +36,11 @@ from trms_sim.plants import make_plant
 from trms_sim.trms_sim_node import TrmsSimNode
 
 NS = '/rig'
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-CONFIG = ROOT / 'src' / 'trms_sim' / 'config'
+PACKAGE = pathlib.Path(__file__).resolve().parents[1]
+ROOT = PACKAGE.parents[1]                       # the workspace (its install/)
+CONFIG = PACKAGE / 'config'
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-HAVE_TRMS = (ROOT / 'src' / 'trms_sim' / 'trms_sim' / 'trms.py').is_file()
+HAVE_TRMS = (PACKAGE / 'trms_sim' / 'trms.py').is_file()
 
 
 class Driver(Node):
