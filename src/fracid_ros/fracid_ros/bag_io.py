@@ -84,6 +84,8 @@ from rosbags.interfaces import QosHistory
 from rosbags.interfaces import QosLiveliness
 from rosbags.interfaces import QosReliability
 from rosbags.interfaces import QosTime
+from rosbags.rosbag2 import CompressionFormat
+from rosbags.rosbag2 import CompressionMode
 from rosbags.rosbag2 import Reader
 from rosbags.rosbag2 import ReaderError
 from rosbags.rosbag2 import StoragePlugin
@@ -166,7 +168,7 @@ class _Writer(Writer):
 
     def write_published(self, connection, timestamp: int, data: bytes | memoryview,
                         publish_time: int) -> None:
-        """:meth:`Writer.write` with the message's publish time (no compression: never set here)."""
+        """:meth:`Writer.write` with the message's publish time (compressed by the storage, per chunk)."""
         if not self.storage:
             raise WriterError('Bag was not opened.')
         if connection not in self.connections:
@@ -201,6 +203,9 @@ class BagWriter:
         self.path = Path(path)
         latched = set(latched)
         self._writer = _Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        # zstd per chunk, as rosbag2's MCAP storage compresses: each chunk stays readable on its
+        # own, so that a bag cut short keeps every chunk before the cut (fracid recover)
+        self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._writer.open()
         try:
             for key, value in (custom_data or {}).items():

@@ -8,6 +8,7 @@ writer would store them.
 import datetime
 import io
 import math
+import struct
 import subprocess
 import sys
 
@@ -583,16 +584,34 @@ def test_a_killed_recorder_s_bag_is_refused_with_the_way_out_and_recovered_as_fa
         bag_io.recover_bag(bag)
 
 
+def _chunk_records(data):
+    """The MCAP chunk records of a file: where their records start, how long, and the compression."""
+    out, at = [], 8                                      # after the magic
+    while at + 9 <= len(data):
+        opcode, length = data[at], struct.unpack_from('<Q', data, at + 1)[0]
+        body = at + 9
+        if opcode == 0x06:
+            n = struct.unpack_from('<I', data, body + 28)[0]
+            compression = data[body + 32:body + 32 + n].decode()
+            size = struct.unpack_from('<Q', data, body + 32 + n)[0]
+            out.append({'records': body + 40 + n, 'length': size, 'compression': compression})
+        if opcode == 0x02:                               # the footer: the data section is over
+            break
+        at = body + length
+    return out
+
+
 def test_a_byte_changed_in_a_chunk_is_caught_by_its_crc(tmp_path):
     log = Log('/rig').experiment(n=60, k0=20)
     bag = recorder_bag(tmp_path / 'run', log)
     np.testing.assert_array_equal(bag_io.read_record(bag).as_array(), expected(range(60), 20 * H))
     file = bag / 'run.mcap'
     data = bytearray(file.read_bytes())
-    target = state(45 * H, y(45))                       # message 93: in the fifth chunk
-    at = data.find(target)
-    assert at > 0
-    data[at + len(target) - 3] ^= 0x01                   # y2 of sample 45, a bit off
+    # The chunks are zstd-compressed: one bit off in the fifth chunk's records (messages 81-100)
+    chunks = _chunk_records(bytes(data))
+    assert len(chunks) >= 5 and all(c['compression'] == 'zstd' for c in chunks)
+    fifth = chunks[4]
+    data[fifth['records'] + fifth['length'] // 2] ^= 0x01
     file.write_bytes(bytes(data))
     for clock in ('publish', 'receive'):
         with pytest.raises(InvalidRecordError, match='corrupt: crc validation failed in Chunk'):
