@@ -187,7 +187,13 @@ def _experiment(hosts, tmp_path, domain, during=None):
         for name in ('identifier', 'recorder', 'relay_pid'):
             start(name, controller, [executable(name), *ros, str(CONFIG[name]), *extra[name]])
         start('client', controller, [sys.executable, '-c', CLIENT, namespace, str(START_AT), str(TIMEOUT)])
-        time.sleep(2.0)     # the controller's side discovers itself before the simulator comes
+        # The controller's side discovers itself before the simulator comes: the lockstep waits
+        # for the simulator's own readers only, and a recorder that matched relay_pid's command
+        # publisher late had no commands for the first 1000 states (measured once in three runs).
+        end = time.monotonic() + 60.0
+        while 'graph up' not in (tmp_path / 'client.log').read_text() and time.monotonic() < end:
+            time.sleep(0.1)
+        time.sleep(1.0)
         start('trms_sim', sim, [executable('trms_sim'), *ros, str(CONFIG['trms_sim']), *extra['trms_sim']])
         end = time.monotonic() + TIMEOUT + 30.0
         while procs['client'].poll() is None and time.monotonic() < end:
