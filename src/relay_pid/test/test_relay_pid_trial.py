@@ -69,3 +69,9 @@ def test_a_lease_ended_early_with_a_tiny_renewal_restores_at_once():
     trial.changed(SHIPPED, ['loop1.kp', LEASE_PARAMETER], 10.0, now=0.0)
     trial.changed(SHIPPED, [LEASE_PARAMETER], 1e-3, now=3.0)
     assert trial.expired(3.001) == {'loop1.kp': 1.0}
+
+
+@pytest.mark.parametrize('lease', [float('inf'), float('nan')])
+def test_a_lease_that_is_not_finite_is_refused_with_the_value(lease):
+    with pytest.raises(ValueError, match=r'trial.lease must be finite, got (inf|nan)'):
+        TrialLease().changed(SHIPPED, ['loop1.kp', LEASE_PARAMETER], lease, now=0.0)
