@@ -76,31 +76,21 @@ def ultimate_from_model(model, h: float = 0.0, w_max: float | None = None,
 
 def _oscillation(t: np.ndarray, x: np.ndarray, skip: int = 1, deadband: float = 0.0) -> tuple[float, float, int]:
     """
-    Mean period and half peak-to-peak amplitude between upward mean crossings, first ``skip`` cycles left out.
+    Mean period and half peak-to-peak amplitude of the cycles after the first ``skip``, and their count.
 
-    ``deadband``: the Schmitt trigger of ``relay_pid.relay_analysis.oscillation_metrics`` (a crossing
-    counts once the centred signal went below ``-deadband`` and rises above ``+deadband``; its
-    time is the last interpolated zero crossing before that).
+    The cycles are relay_pid's (:func:`relay_pid.relay_analysis.oscillation_metrics`: upward
+    crossings of the mean, with its Schmitt trigger of half-width ``deadband``), so the offline
+    reference and the node's own relay analysis count the same oscillation.  Imported here, not
+    with the module: the tuning core and ``fracid tune`` work without relay_pid installed, and only
+    the reference from a relay record needs its analysis.
     """
-    xc = x - np.mean(x)
-    k = np.nonzero((xc[:-1] <= 0.0) & (xc[1:] > 0.0))[0]
-    tc = t[k] + (t[k + 1] - t[k]) * (-xc[k]) / (xc[k + 1] - xc[k])
-    if deadband > 0.0:
-        keep, armed, j, last = [], False, 0, None
-        for i in range(xc.size):
-            while j < k.size and k[j] < i:
-                last = j
-                j += 1
-            if xc[i] < -deadband:
-                armed = True
-            elif armed and xc[i] > deadband and last is not None:
-                keep.append(last)
-                armed = False
-        tc, k = tc[keep], k[keep]
-    if tc.size < 2 + skip:
-        raise ValueError(f'found {tc.size} upward crossings: need at least {2 + skip} for {1 + skip} cycles')
-    amps = np.array([(np.max(x[a:b + 2]) - np.min(x[a:b + 2])) / 2.0 for a, b in zip(k[:-1], k[1:])])
-    return float(np.mean(np.diff(tc)[skip:])), float(np.mean(amps[skip:])), int(tc.size - 1 - skip)
+    from relay_pid.relay_analysis import oscillation_metrics
+    metrics = oscillation_metrics(t, x, deadband=deadband)
+    if metrics.n_cycles < 1 + skip:
+        raise ValueError(f'found {metrics.n_cycles + 1} upward crossings: need at least {2 + skip} for '
+                         f'{1 + skip} cycles')
+    return (float(np.mean(metrics.periods[skip:])), float(np.mean(metrics.amplitudes[skip:])),
+            int(metrics.n_cycles - skip))
 
 
 def relay_ultimate(t: ArrayLike, y: ArrayLike, relay: ArrayLike, loops: LoopSettings, heights,
