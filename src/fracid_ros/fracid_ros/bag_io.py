@@ -1,8 +1,8 @@
 """
 rosbag2 MCAP bags of the relay experiment: write them as the run goes, read them back as a Record.
 
-A bag is a rosbag2 directory (``metadata.yaml`` + one ``.mcap``, written by rosbags' Writer,
-rosbag2 format version 9) holding the raw CDR messages of three topics of one rig (the names are
+A bag is a rosbag2 directory (``metadata.yaml`` + one ``.mcap``, written through the ``mcap``
+package's public writer, rosbag2 format version 9; :class:`BagWriter`) holding the raw CDR messages of three topics of one rig (the names are
 relative in the graph, so a bag may hold them under any namespace, e.g. ``/trms/state``):
 
 ``state`` (sensor_msgs/msg/JointState)
@@ -42,12 +42,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 import datetime
 import functools
-from io import BytesIO
 from pathlib import Path
+import shutil
 import stat
 import struct
 import warnings
-import zlib
 
 from fracid_ros.core.errors import InvalidRecordError
 from fracid_ros.core.record import file_kind
@@ -77,30 +76,19 @@ from mcap.exceptions import EndOfFile
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.stream_reader import CRCValidationError
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapFileWriter
 import numpy as np
-from rosbags.interfaces import Qos
 from rosbags.interfaces import QosDurability
-from rosbags.interfaces import QosHistory
-from rosbags.interfaces import QosLiveliness
 from rosbags.interfaces import QosReliability
-from rosbags.interfaces import QosTime
-from rosbags.rosbag2 import CompressionFormat
-from rosbags.rosbag2 import CompressionMode
 from rosbags.rosbag2 import Reader
 from rosbags.rosbag2 import ReaderError
-from rosbags.rosbag2 import StoragePlugin
-from rosbags.rosbag2 import Writer
-from rosbags.rosbag2 import WriterError
 from rosbags.rosbag2.reader import zstd as _rosbags_zstd      # the zstd module rosbags decompresses with
 from rosbags.rosbag2.storage_mcap import McapReader as _RosbagsMcapReader
-from rosbags.rosbag2.storage_mcap import McapWriter
-from rosbags.rosbag2.storage_mcap import write_record
-from rosbags.rosbag2.storage_mcap import write_uint16
-from rosbags.rosbag2.storage_mcap import write_uint32
-from rosbags.rosbag2.storage_mcap import write_uint64
 from rosbags.serde import SerdeError
 from rosbags.typesys import get_typestore
 from rosbags.typesys import Stores
+import yaml
 
 __all__ = ['BadMessageError', 'BagTopic', 'BagWriter', 'COMMAND', 'MSGTYPES', 'NoRelaySwitchError',
            'PAIRING_CLOCKS', 'PAIRING_CLOCK_KEY', 'Recovery', 'STATE', 'STATUS', 'STATUS_NAME',
@@ -115,68 +103,18 @@ def _typestore():
     return get_typestore(Stores.ROS2_JAZZY)
 
 
-def _qos(latched: bool, depth: int) -> Qos:
-    zero = QosTime(sec=0, nsec=0)   # rmw's "default": no deadline, lifespan or lease
-    return Qos(history=QosHistory.KEEP_LAST, depth=depth, reliability=QosReliability.RELIABLE,
-               durability=QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
-               deadline=zero, lifespan=zero, liveliness=QosLiveliness.AUTOMATIC,
-               liveliness_lease_duration=zero, avoid_ros_namespace_conventions=False)
+#: metadata.yaml's format version (rosbag2's on Jazzy) and the ros_distro it names.
+METADATA_VERSION = 9
+ROS_DISTRO = 'jazzy'
 
 
-class _McapStorage(McapWriter):
-    """rosbags' MCAP storage with each message's publish time (rosbags writes log time twice)."""
-
-    def write(self, connection, timestamp: int, data: bytes | memoryview,
-              publish_time: int | None = None) -> None:
-        # McapWriter.write of rosbags 0.11, with the publish time in its own field; the chunk
-        # index and the statistics go by log time, as the MCAP format wants.
-        if publish_time is None:
-            publish_time = timestamp
-        self.message_start_time = min(timestamp, self.message_start_time)
-        self.message_end_time = max(timestamp, self.message_end_time)
-        self.channel_stats[connection.id] += 1
-        self.chunk.message_start_time = min(timestamp, self.chunk.message_start_time)
-        self.chunk.message_end_time = max(timestamp, self.chunk.message_end_time)
-        self.chunk.msgs[connection.id].append((timestamp, self.chunk.bio.tell()))
-        rec = BytesIO()
-        write_uint16(rec, connection.id)
-        write_uint32(rec, 0)                    # sequence: unused (rosbag2 writes 0 too)
-        write_uint64(rec, timestamp)            # log_time
-        write_uint64(rec, publish_time)         # publish_time
-        rec.write(data)
-        write_record(self.chunk.bio, 0x05, rec)
-        if self.chunk.bio.tell() > 2**20:
-            self.close_chunk()
-
-    def close_chunk(self) -> None:
-        """rosbags' close_chunk, plus the chunk's CRC (rosbags writes 0, which checks nothing)."""
-        data = self.chunk.bio.getvalue()
-        start = self.bio.tell()
-        super().close_chunk()
-        end = self.bio.tell()
-        # The chunk record: opcode (1 byte), record length (8), message start and end times (8
-        # each), uncompressed size (8), then the CRC-32 of the uncompressed records (4).
-        self.bio.seek(start + 33)
-        self.bio.write(struct.pack('<I', zlib.crc32(data)))
-        self.bio.seek(end)
-
-
-class _Writer(Writer):
-    """rosbags' Writer whose MCAP storage takes a publish time per message."""
-
-    STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _McapStorage}
-
-    def write_published(self, connection, timestamp: int, data: bytes | memoryview,
-                        publish_time: int) -> None:
-        """:meth:`Writer.write` with the message's publish time (compressed by the storage, per chunk)."""
-        if not self.storage:
-            raise WriterError('Bag was not opened.')
-        if connection not in self.connections:
-            raise WriterError(f'Tried to write to unknown connection {connection!r}.')
-        self.storage.write(connection, timestamp, data, publish_time)
-        self.counts[connection.id] += 1
-        self.min_timestamp = min(timestamp, self.min_timestamp)
-        self.max_timestamp = max(timestamp, self.max_timestamp)
+def _qos_profile(latched: bool, depth: int) -> dict:
+    """One offered QoS profile as rosbag2 writes it (rmw's "default" zero durations: none)."""
+    zero = {'sec': 0, 'nsec': 0}
+    return {'history': 'keep_last', 'depth': depth, 'reliability': 'reliable',
+            'durability': 'transient_local' if latched else 'volatile', 'deadline': dict(zero),
+            'lifespan': dict(zero), 'liveliness': 'automatic', 'liveliness_lease_duration': dict(zero),
+            'avoid_ros_namespace_conventions': False}
 
 
 class BagWriter:
@@ -190,35 +128,50 @@ class BagWriter:
         offered QoS profiles so that a replay latches them too; the others are volatile, depth 10.
     :param custom_data: strings for ``custom_data`` of ``metadata.yaml`` (e.g. the recorder's
         ``pairing_clock``, which :func:`read_record` then follows).
-    :raises rosbags.rosbag2.WriterError: ``path`` exists already.
+    :raises FileExistsError: ``path`` exists already.
     :raises OSError: the directory cannot be created.
 
-    rosbags keeps the open MCAP chunk (up to 1 MiB) in memory; :meth:`flush` closes it and pushes
-    it to the file, so a crash loses only what came after the last flush.  ``metadata.yaml`` and
-    the MCAP summary are written by :meth:`close`.
+    The MCAP file is written by the ``mcap`` package's public writer, as rosbag2's MCAP storage
+    writes it: profile ``ros2``, ``ros2msg`` schemas (the message definitions of rosbags'
+    Jazzy typestore), ``cdr`` channels with their offered QoS profiles, each message with its
+    log time and its publish time, chunks of up to 1 MiB compressed with zstd one by one (each
+    stays readable on its own, so a bag cut short keeps every chunk before the cut: ``fracid
+    recover``) with the CRC of their records, and a ``rosbag2`` metadata record holding the
+    bag's metadata.  The open chunk is kept in memory; :meth:`flush` closes it and pushes it to
+    the file, so a crash loses only what came after the last flush.  ``metadata.yaml`` and the
+    MCAP summary are written by :meth:`close`.
     """
 
     def __init__(self, path: str | Path, topics: Mapping[str, str], *,
                  latched: Iterable[str] = (), custom_data: Mapping[str, str] | None = None) -> None:
         self.path = Path(path)
         latched = set(latched)
-        self._writer = _Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        # zstd per chunk, as rosbag2's MCAP storage compresses: each chunk stays readable on its
-        # own, so that a bag cut short keeps every chunk before the cut (fracid recover)
-        self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-        self._writer.open()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path.mkdir()                                   # FileExistsError: never overwritten
+        self._file_name = f'{self.path.name}.mcap'
+        self._custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
+        self._file = open(self.path / self._file_name, 'wb')
         try:
-            for key, value in (custom_data or {}).items():
-                self._writer.set_custom_data(key, value)
-            self._connections = {
-                topic: self._writer.add_connection(
-                    topic, msgtype, typestore=_typestore(),
-                    offered_qos_profiles=[_qos(topic in latched, 1 if topic in latched else 10)])
-                for topic, msgtype in topics.items()}
+            self._mcap = McapFileWriter(self._file, chunk_size=1 << 20, compression=CompressionType.ZSTD,
+                                        enable_crcs=True)
+            self._mcap.start(profile='ros2', library='fracid')
+            store = _typestore()
+            self._topics = {}
+            for topic, msgtype in topics.items():
+                definition, _ = store.generate_msgdef(msgtype, ros_version=2)
+                schema = self._mcap.register_schema(msgtype, 'ros2msg', definition.encode())
+                profiles = [_qos_profile(topic in latched, 1 if topic in latched else 10)]
+                channel = self._mcap.register_channel(
+                    topic, 'cdr', schema, {'offered_qos_profiles': yaml.safe_dump(profiles).rstrip('\n')})
+                self._topics[topic] = {'channel': channel, 'type': msgtype, 'profiles': profiles,
+                                       'hash': store.hash_rihs01(msgtype)}
         except BaseException:
-            self._writer.abort()
+            self._file.close()
+            shutil.rmtree(self.path, ignore_errors=True)
             raise
-        self._counts = dict.fromkeys(self._connections, 0)
+        self._counts = dict.fromkeys(self._topics, 0)
+        self._first = None
+        self._last = None
         self._closed = False
 
     @property
@@ -239,29 +192,62 @@ class BagWriter:
         :param timestamp: the log time (ns): when the message was received.
         :param publish_time: when it was published (ns, the DDS source timestamp); None: the
             log time.
+        :raises KeyError: ``topic`` was not registered.
+        :raises ValueError: the bag is closed.
         """
-        connection = self._connections[topic]
-        if publish_time is None:
-            self._writer.write(connection, int(timestamp), data)
-        else:
-            self._writer.write_published(connection, int(timestamp), data, int(publish_time))
+        if self._closed:
+            raise ValueError(f'{self.path}: the bag is closed; no message can be added')
+        channel = self._topics[topic]['channel']
+        timestamp = int(timestamp)
+        self._mcap.add_message(channel, log_time=timestamp, data=bytes(data),
+                               publish_time=timestamp if publish_time is None else int(publish_time))
         self._counts[topic] += 1
+        self._first = timestamp if self._first is None else min(self._first, timestamp)
+        self._last = timestamp if self._last is None else max(self._last, timestamp)
 
     def flush(self) -> None:
-        """Close the open chunk and push it to the file (rosbags' MCAP storage internals)."""
-        storage = self._writer.storage
-        chunk = getattr(storage, 'chunk', None)
-        if chunk is not None and getattr(chunk, 'msgs', None):
-            storage.close_chunk()
-        bio = getattr(storage, 'bio', None)
-        if bio is not None:
-            bio.flush()
+        """Close the open chunk and push it to the file."""
+        if not self._closed:
+            self._mcap.flush()
+
+    def metadata(self) -> dict:
+        """The bag's ``rosbag2_bagfile_information`` (what :meth:`close` writes to ``metadata.yaml``)."""
+        start = self._first or 0
+        duration = (self._last - self._first) if self._first is not None else 0
+        total = sum(self._counts.values())
+        return {
+            'version': METADATA_VERSION,
+            'storage_identifier': 'mcap',
+            'duration': {'nanoseconds': duration},
+            'starting_time': {'nanoseconds_since_epoch': start},
+            'message_count': total,
+            'topics_with_message_count': [
+                {'topic_metadata': {'name': topic, 'type': info['type'], 'serialization_format': 'cdr',
+                                    'offered_qos_profiles': info['profiles'], 'type_description_hash': info['hash']},
+                 'message_count': self._counts[topic]}
+                for topic, info in self._topics.items()],
+            'compression_format': '',       # rosbag2's "compression": of whole files; chunks are in the MCAP
+            'compression_mode': '',
+            'relative_file_paths': [self._file_name],
+            'files': [{'path': self._file_name, 'starting_time': {'nanoseconds_since_epoch': start},
+                       'duration': {'nanoseconds': duration}, 'message_count': total}],
+            'custom_data': dict(self._custom_data),
+            'ros_distro': ROS_DISTRO,
+        }
 
     def close(self) -> None:
         """Write the MCAP summary and ``metadata.yaml``; a second call does nothing."""
-        if not self._closed:
-            self._closed = True
-            self._writer.close()
+        if self._closed:
+            return
+        self._closed = True
+        info = self.metadata()
+        try:
+            self._mcap.add_metadata('rosbag2', {'serialized_metadata': yaml.safe_dump(info)})
+            self._mcap.finish()
+        finally:
+            self._file.close()
+        text = yaml.safe_dump({'rosbag2_bagfile_information': info})
+        (self.path / 'metadata.yaml').write_text(text)
 
     def __enter__(self) -> 'BagWriter':
         return self
@@ -288,10 +274,8 @@ def create_bag(directory: str | Path, topics: Mapping[str, str], *, prefix: str 
             continue
         try:
             return BagWriter(path, topics, latched=latched, custom_data=custom_data)
-        except WriterError:
-            if path.exists():   # created by someone else in between
-                continue
-            raise
+        except FileExistsError:         # created by someone else in between
+            continue
     raise InvalidRecordError(f'{directory}: no free bag name {base}_<n> for n < 10000')
 
 

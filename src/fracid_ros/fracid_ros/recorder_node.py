@@ -84,7 +84,6 @@ from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from rclpy.serialization import deserialize_message
-from rosbags.rosbag2 import WriterError
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -558,7 +557,7 @@ class RecorderNode(Node):
                 {names[t]: bag_io.MSGTYPES[t] for t in bag_io.TOPICS},
                 prefix=self._values['bag_prefix'], latched=[names[bag_io.STATUS]],
                 custom_data={bag_io.PAIRING_CLOCK_KEY: self._values['pairing_clock']})
-        except (OSError, WriterError, InvalidRecordError) as exc:
+        except (OSError, InvalidRecordError) as exc:
             self.get_logger().error(f'cannot open a bag in {self._values["bag_directory"]}: '
                                     f'{exc}; recording the dataset without a bag')
             return None

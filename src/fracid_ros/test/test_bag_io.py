@@ -24,6 +24,7 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer
 from rosbags.typesys import get_typestore
 from rosbags.typesys import Stores
+import yaml
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types
@@ -521,6 +522,20 @@ def test_a_written_bag_reads_with_rosbags_and_mcap_and_flush_reaches_the_file(tm
                    make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
     assert [list(m.data) for t, m in decoded if t == '/rig/command'] == [u(k) for k in range(40)]
     assert [m.status[0].message for t, m in decoded if t.endswith('status')] == ['idle', 'running']
+    with open(writer.path / f'{writer.path.name}.mcap', 'rb') as f:
+        mcap_reader = make_reader(f, validate_crcs=True)
+        summary = mcap_reader.get_summary()
+        profile = mcap_reader.get_header().profile
+        rosbag2 = {m.name: m.metadata for m in mcap_reader.iter_metadata()}
+        times = [(m.log_time, m.publish_time) for _, _, m in mcap_reader.iter_messages()]
+    # rosbag2's layout: profile ros2, ros2msg schemas, zstd chunks with their CRCs, the metadata record
+    assert profile == 'ros2'
+    assert {s.encoding for s in summary.schemas.values()} == {'ros2msg'}
+    assert all(c.compression == 'zstd' for c in summary.chunk_indexes) and summary.chunk_indexes
+    assert 'topics_with_message_count' in rosbag2['rosbag2']['serialized_metadata']
+    assert all(log == pub for log, pub in times) and len(times) == 82   # no publish time given: the log time
+    info = yaml.safe_load((writer.path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert (info['version'], info['storage_identifier'], info['message_count']) == (9, 'mcap', 82)
     np.testing.assert_array_equal(bag_io.read_record(writer.path).as_array(),
                                   expected(range(40), 5.0))
 

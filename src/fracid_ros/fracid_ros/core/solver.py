@@ -201,6 +201,7 @@ REPEAT_GAIN = 0.01          # a repeated global phase goes on while it lowers th
 GLOBAL_GRID_LIMIT = 4096    # the finest grid of a repeated global phase (its memory: candidates x grid)
 EXACT_RELATIVE_COST = 1e-6   # unexplained share of the signal's energy (0.1 % RMS) taken as exact
 COARSE_ITERATIONS = 15   # Levenberg-Marquardt iterations of the global phase
+SEEDED_MISLEAD_MARGIN = 1e300   # a seeded fit (repeat=False) repeats where the coarse grid misleads by this factor
 STEP_LIMIT = 0.1       # largest Levenberg-Marquardt step, as a fraction of the search box
 
 
@@ -250,8 +251,9 @@ def fit_output(problem: OutputProblem, options, label: str,
         # Finer while the last repetition found a better minimum (on a nonlinear plant the
         # residual is systematic, the coarse grid sees more of it, and a finer search finds the
         # same minimum: one repetition is spent there, not all of them).
-        if (not repeat or not improved or factor <= 1 or 2 * problem.m_fine > factor * GLOBAL_GRID_LIMIT
-                or not _coarse_misleads(problem, factor, best_fit)):
+        margin = 1.0 if repeat else SEEDED_MISLEAD_MARGIN
+        if (not improved or factor <= 1 or 2 * problem.m_fine > factor * GLOBAL_GRID_LIMIT
+                or not _coarse_misleads(problem, factor, best_fit, margin)):
             break
         factor //= 2
         seeds = seeds + [best_fit['x']]
@@ -265,14 +267,14 @@ def _relative_cost(problem: OutputProblem, x: np.ndarray) -> float:
     return cost / signal if signal > 0 else math.inf
 
 
-def _coarse_misleads(problem: OutputProblem, factor: int, fit: dict) -> bool:
-    """Whether the grid ``factor`` times coarser sees more misfit at the fit than the full grid."""
+def _coarse_misleads(problem: OutputProblem, factor: int, fit: dict, margin: float = 1.0) -> bool:
+    """Whether the grid ``factor`` times coarser sees more than ``margin`` times the full grid's misfit at the fit."""
     fine = _relative_cost(problem, fit['x'])
     if not math.isfinite(fine) or fine <= EXACT_RELATIVE_COST:
         return False            # the fit is exact to the evaluation's precision: nothing to find
     # Noise is averaged away on the coarse grid, so at a fit that leaves noise only the coarse
     # grid sees less misfit than the full one; more means its own error dominates there.
-    return _relative_cost(problem.coarsened(factor, free_levels=True), fit['x']) > fine
+    return _relative_cost(problem.coarsened(factor, free_levels=True), fit['x']) > margin * fine
 
 
 def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage, factor: int) -> dict:
