@@ -141,8 +141,11 @@ WORKER_JOIN_TIMEOUT = 1.0
 LEASE_PARAMETER = 'trial.lease'
 #: The lease (s) that ends a failed autotune's trial: relay_pid puts the values back at once.
 TRIAL_ABORT_LEASE = 1e-3
-#: Wall s between two looks at a condition the autotune worker waits for.
-POLL = 0.005
+#: Wall s between two looks at a condition that no callback announces (a service appearing in the
+#: graph); every other wait of the autotune wakes on the callback that changes what it waits for.
+GRAPH_RECHECK = 0.05
+#: Wall s after which a wait looks again even without news (a safety net, not the pace).
+NEWS_RECHECK = 1.0
 #: Depth of the state and command readers (a busy executor must not lose verification samples).
 SAMPLE_QUEUE = 1000
 
@@ -323,6 +326,10 @@ class TunerNode(Node):
         self._autotune_worker = None
         self._autotuning = False
         self._lock = threading.Lock()
+        # Each callback that changes what the worker may wait for counts a generation and wakes
+        # it: the waits take no CPU while nothing happens and react within one message.
+        self._news = threading.Condition(self._lock)
+        self._generation = 0
         self._model_count = 0
         self._sim_time = None           # stamp of the last state (s)
         self._state_at = None           # wall (monotonic) time it came
@@ -389,6 +396,7 @@ class TunerNode(Node):
             return
         with self._lock:
             self._model_count += 1
+            self._announce()
         self.get_logger().info('model received:\n' + '\n'.join(
             self._models[n].format(n) for n in tuning.ELEMENTS))
         if self._autotuning:
@@ -420,6 +428,7 @@ class TunerNode(Node):
             self._sim_time = sample[0]
             self._state_at = time.monotonic()
             self._y_latest = sample
+            self._announce()
         self._keep(pairing.STATE, sample, info)
 
     def _keep(self, topic, value, info):
@@ -433,6 +442,7 @@ class TunerNode(Node):
         if status is not None:
             with self._lock:
                 self._experiment = (*status, self._experiment[2] + 1)
+                self._announce()
 
     def _on_identification(self, msg):
         for status in msg.status:
@@ -440,6 +450,7 @@ class TunerNode(Node):
                 reason = {kv.key: kv.value for kv in status.values}.get('reason', '')
                 with self._lock:
                     self._fit_failures = (self._fit_failures[0] + 1, reason)
+                    self._announce()
 
     def _on_tune(self, request, response):
         response.success = False
@@ -644,17 +655,39 @@ class TunerNode(Node):
         self._publish_status('autotuning', text)
         self.get_logger().info(f'autotune: {text}')
 
-    def _wait(self, predicate, timeout, what):
+    def _announce(self):
+        """Wake the autotune's waits (called with ``self._lock`` held, by the callback that changed something)."""
+        self._generation += 1
+        self._news.notify_all()
+
+    def _generation_now(self):
+        with self._lock:
+            return self._generation
+
+    def _wait_for_news(self, seen, timeout):
+        """Block until a callback announces a change after generation ``seen``, at most ``timeout`` s."""
+        with self._lock:
+            self._news.wait_for(lambda: self._generation != seen, max(0.0, timeout))
+
+    def _wait(self, predicate, timeout, what, recheck=NEWS_RECHECK):
+        """
+        Wait until ``predicate()`` is true (return its value); fail after ``timeout`` s.
+
+        The predicate is looked at again on every announced change, and every ``recheck`` s
+        for conditions no callback announces (a service appearing in the graph).
+        """
         end = time.monotonic() + timeout
         while True:
             if self._closing:
                 raise _Closing()
+            seen = self._generation_now()
             value = predicate()
             if value:
                 return value
-            if time.monotonic() > end:
+            remaining = end - time.monotonic()
+            if remaining <= 0:
                 raise _Failed(f'{what} within {timeout:g} s')
-            time.sleep(POLL)
+            self._wait_for_news(seen, min(remaining, recheck))
 
     def _now(self):
         with self._lock:
@@ -671,6 +704,7 @@ class TunerNode(Node):
         while True:
             if self._closing:
                 raise _Closing()
+            seen = self._generation_now()
             if self._trial_lost:
                 raise _Failed(f'relay_pid ended the trial: {self._trial_lost}')
             if guard is not None:
@@ -682,10 +716,12 @@ class TunerNode(Node):
             t, at = self._now()
             if t is not None and t >= t_target - 1e-9:
                 return t
-            if at is None or time.monotonic() - at > stall:
+            quiet = time.monotonic() - at if at is not None else math.inf
+            if at is None or quiet > stall:
                 raise _Failed(f'no state for {stall:g} s while waiting for {what} (sim t = {t}, waiting for '
                               f'{t_target:g} s)')
-            time.sleep(POLL)
+            # the guard sees every state: each one wakes this wait
+            self._wait_for_news(seen, min(stall - quiet, NEWS_RECHECK))
 
     def _result(self, future, timeout, what):
         event = threading.Event()
@@ -700,13 +736,14 @@ class TunerNode(Node):
 
     def _trigger(self, client, what):
         timeout = self.get_parameter('service_timeout').value
-        self._wait(client.service_is_ready, timeout, f'{what}: the service {client.srv_name} is not available')
+        self._wait(client.service_is_ready, timeout, f'{what}: the service {client.srv_name} is not available',
+                   recheck=GRAPH_RECHECK)
         return self._result(client.call_async(Trigger.Request()), timeout, what)
 
     def _get(self, names):
         timeout = self.get_parameter('service_timeout').value
         self._wait(self._client.services_are_ready, timeout,
-                   f'the parameter services of {self._relay_pid} are not available')
+                   f'the parameter services of {self._relay_pid} are not available', recheck=GRAPH_RECHECK)
         response = self._result(self._client.get_parameters(names), timeout, f'get_parameters of {self._relay_pid}')
         if len(response.values) != len(names):
             raise _Failed(f'{self._relay_pid} answered {len(response.values)} of {len(names)} parameters')
@@ -750,7 +787,9 @@ class TunerNode(Node):
             self.get_logger().warning(f'trial lease renewal at {self._relay_pid} got no answer: {exc}')
             return
         if not result.successful:
-            self._trial_lost = result.reason
+            with self._lock:
+                self._trial_lost = result.reason
+                self._announce()
             self.get_logger().error(f'trial lease renewal refused by {self._relay_pid}: {result.reason}')
 
     def _end_trial(self, keep):
@@ -795,7 +834,9 @@ class TunerNode(Node):
             while time.monotonic() < pause:
                 if self._closing:
                     raise _Closing()
-                time.sleep(POLL)
+                with self._lock:
+                    # only closing ends the pause early (destroy_node announces it)
+                    self._news.wait(max(0.0, pause - time.monotonic()))
 
     def _new_model(self, counts):
         """The model that came after the call, None while none did; fail when the experiment aborted."""
@@ -1025,6 +1066,9 @@ class TunerNode(Node):
     def destroy_node(self):
         """Destroy the node without waiting more than WORKER_JOIN_TIMEOUT for a running design."""
         self._closing = True
+        if hasattr(self, '_news'):
+            with self._lock:
+                self._announce()
         with getattr(self, '_calls_lock', threading.Lock()):
             calls = list(getattr(self, '_calls', ()))
         for call in calls:
