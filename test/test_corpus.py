@@ -35,3 +35,18 @@ def test_a_record_of_the_corpus_is_identified_or_refused_with_a_reason(seed):
         assert row['reasons'], row                           # not ok: says why
     if row['ok'] and spec['noise']['snr_db'] is None and abs(row['input_correlation']) <= 0.9:
         assert row['worst_e_f'] <= 5.0, (spec, row['e_f'])
+
+
+def test_basin_hopping_takes_a_fit_out_of_a_wrong_valley_to_the_true_model():
+    # Corpus record 2102 (noise-free, a P loop logged before a common step, slow lightly damped
+    # g11 with a 7 s delay beside a fractional g12 with a 36 s one): the global search ends with
+    # y1 at 3.3 % unexplained in a valley next to the truth's (g11 and g12 136 and 112 % off);
+    # hopping around that solution finds the true model.
+    spec, columns, info = corpus.draw_case(2102)
+    from fracid_ros.core.identification import identify
+    from fracid_ros.core.metrics import frequency_error
+    result = identify(corpus.to_record(columns), window=info['window'])
+    assert result.strategy['y1']['hopped'], result.strategy
+    errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
+    assert max(errors.values()) <= 1.0, errors
+    assert result.ok, result.reasons

@@ -60,6 +60,7 @@ from fracid_ros.core.solver import batched_levenberg_marquardt
 from fracid_ros.core.solver import double_pole_seeds
 from fracid_ros.core.solver import FINE_ITERATIONS
 from fracid_ros.core.solver import fit_output
+from fracid_ros.core.solver import hop_basins
 from fracid_ros.core.statistics import band_frequencies
 from fracid_ros.core.statistics import band_radius
 from fracid_ros.core.statistics import EXACT_FIT_PERCENT
@@ -502,6 +503,25 @@ def _choose(fitted: dict, i: int, options, tau_box, delay_box) -> tuple[_Candida
     return _best(window), strategy, notes
 
 
+def _hopped(candidate: _Candidate, i: int, options: IdentificationOptions, noise_rms: float) -> _Candidate:
+    """
+    The chosen fit of output i after basin hopping (:func:`~fracid_ros.core.solver.hop_basins`).
+
+    Only a fit that leaves more of the relay window unexplained than the record's noise
+    (:data:`NOISE_MARGIN` times its estimate, ``noise_rms``) is hopped from: one exact to the
+    evaluation's precision, or down to the noise, has no better minimum to find.
+    """
+    stats = candidate.stats
+    if (stats['fit_percent'] >= EXACT_FIT_PERCENT or stats['relay_rms'] <= EXACT_MARGIN * stats['precision']
+            or stats['relay_rms'] <= NOISE_MARGIN * noise_rms):
+        return candidate
+    fit = hop_basins(candidate.problem, candidate.fit, options.seed + 7907 * (i + 1))
+    if fit is candidate.fit:
+        return candidate
+    stats = output_statistics(candidate.problem, fit['x'], i, candidate.data.relay_rows)
+    return replace(candidate, fit=fit, stats=stats)
+
+
 def _band(candidate: _Candidate, j: int, block_width: float):
     """Element j of the candidate's output: its model, parameter covariance and 95 % band."""
     stats = candidate.stats
@@ -584,6 +604,8 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
             # the record fit also starts from the window fit's solutions
             seeds = {s: [c.fit['x']] for s, c in fitted[kind].items()}
         chosen, strategy, choice_notes = _choose(fitted, i, options, tau_box, delay_box)
+        chosen = _hopped(chosen, i, options, floor[i])
+        strategy['hopped'] = bool(chosen.fit.get('hopped', False))
         strategies[label] = strategy
         notes.extend(choice_notes)
         stats, problem, fit, data = chosen.stats, chosen.problem, chosen.fit, chosen.data

@@ -12,7 +12,9 @@ on G1), so each output is fitted by:
 4. refinement at full resolution from the best coarse solutions and, unchanged, the seeds;
 5. where the coarse grid misleads (it sees more misfit at the solution than the full grid),
    1-4 again on a finer one; where a fit of the whole record has a relay window that its
-   transient swamps, 1-4 also with the window weighted up, as a seed.
+   transient swamps, 1-4 also with the window weighted up, as a seed;
+6. for the structure chosen, basin hopping at full resolution around its solution
+   (:func:`hop_basins`), unless the fit is exact already.
 
 Deterministic for a given seed.
 """
@@ -201,8 +203,14 @@ REPEAT_GAIN = 0.01          # a repeated global phase goes on while it lowers th
 GLOBAL_GRID_LIMIT = 4096    # the finest grid of a repeated global phase (its memory: candidates x grid)
 EXACT_RELATIVE_COST = 1e-6   # unexplained share of the signal's energy (0.1 % RMS) taken as exact
 COARSE_ITERATIONS = 15   # Levenberg-Marquardt iterations of the global phase
-SEEDED_MISLEAD_MARGIN = 1e300   # a seeded fit (repeat=False) repeats where the coarse grid misleads by this factor
+SEEDED_MISLEAD_MARGIN = 4.0     # a seeded fit (repeat=False) repeats where the coarse grid misleads this much
 STEP_LIMIT = 0.1       # largest Levenberg-Marquardt step, as a fraction of the search box
+HOP_STARTS = 24        # starts per round of basin hopping around the chosen solution
+HOP_SCALE = 0.15       # their spread, as a fraction of the search box either side
+HOP_ROUNDS = 3         # rounds at most
+HOP_GAIN = 1e-3        # a round moves on when it lowers the cost by this share
+HOP_GRID = 1024        # sub-blocks of the grid the hopping searches on, at most
+HOP_ITERATIONS = 240   # Levenberg-Marquardt iterations of a hopping start
 
 
 def fit_output(problem: OutputProblem, options, label: str,
@@ -232,7 +240,10 @@ def fit_output(problem: OutputProblem, options, label: str,
     strongly coupled record, whose true minimum, 0.4 wide in log tau, no start found; with the
     window weighted up the search found it, the fit then exact on the real weights).
 
-    ``repeat=False`` skips step 4 (a fit seeded from a solution that has had it).
+    ``repeat=False`` (a fit seeded from a solution that has had step 4) repeats only where the
+    coarse grid sees more than :data:`SEEDED_MISLEAD_MARGIN` times the full grid's misfit
+    (measured on a noise-free corpus record: the double pole, seeded from the single pole, stayed
+    at 10^4 times the true minimum's cost on a grid 16 times coarser that saw 16 times its misfit).
 
     ``stage(name, fraction)`` is called as each phase starts (fraction of this fit done).
     """
@@ -348,6 +359,52 @@ def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage
     best = int(np.argmin(cost))
     return {'x': x[best], 'cost': float(cost[best]), 'converged': bool(converged[best]),
             'start_costs': np.sort(cost)}
+
+
+def hop_basins(problem: OutputProblem, fit: dict, seed: int) -> dict:
+    r"""
+    Basin hopping from a local minimum: a better minimum nearby, or ``fit`` unchanged.
+
+    Each round draws :data:`HOP_STARTS` starts uniformly within :data:`HOP_SCALE` of the search
+    box around the best solution so far and refines them all at once (batched
+    Levenberg-Marquardt, :data:`HOP_ITERATIONS`), on the full grid or, for a long record, on
+    one at most :data:`HOP_GRID` sub-blocks long, and moves on from the best of them while that
+    lowers the cost there, at most :data:`HOP_ROUNDS` rounds; the minimum found is refined on the
+    full grid and taken when it lowers the full cost too.  The global phase screens on coarse grids with a few starts; its minima can sit in a
+    valley next to the true one (measured on noise-free records of the validation corpus: a
+    solution at 10^3 to 10^5 times the true model's cost, which the local fit reaches from 2-20 %
+    of the box around the truth, but from no screening start).  Deterministic for a given ``seed``.
+    """
+    factor = 1
+    while problem.m_fine > factor * HOP_GRID:
+        factor *= 2
+    grid = problem.coarsened(factor, free_levels=True) if factor > 1 else problem
+    lower, upper = problem.lower(), problem.upper()
+    rng = np.random.default_rng(seed)
+    x, grid_cost, hopped = fit['x'], _cost(grid, fit['x']), False
+    for _round in range(HOP_ROUNDS):
+        offsets = HOP_SCALE * (upper - lower) * rng.uniform(-1.0, 1.0, (HOP_STARTS, x.size))
+        starts = np.clip(x + offsets, lower, upper)
+        xs, costs, _ = batched_levenberg_marquardt(grid, starts, iterations=HOP_ITERATIONS, tolerance=1e-8)
+        best = int(np.argmin(costs))
+        if not costs[best] < (1.0 - HOP_GAIN) * grid_cost:
+            break
+        x, grid_cost, hopped = xs[best], float(costs[best]), True
+    if not hopped:
+        return fit
+    if grid is not problem:
+        xf, cf, conv = batched_levenberg_marquardt(problem, x[None], iterations=FINE_ITERATIONS, tolerance=1e-8)
+        x, cost, converged = xf[0], float(cf[0]), bool(conv[0])
+    else:
+        cost, converged = grid_cost, True
+    if not cost < (1.0 - HOP_GAIN) * float(fit['cost']):
+        return fit
+    return {**fit, 'x': x, 'cost': cost, 'converged': converged, 'hopped': True}
+
+
+def _cost(problem: OutputProblem, x: np.ndarray) -> float:
+    """The local fit's cost at ``x`` (no iteration)."""
+    return float(batched_levenberg_marquardt(problem, x[None], iterations=0)[1][0])
 
 
 def double_pole_seeds(x: np.ndarray, paths: list, tau_box: tuple) -> list:
