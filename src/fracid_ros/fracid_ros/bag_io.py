@@ -2,8 +2,9 @@
 rosbag2 MCAP bags of the relay experiment: write them as the run goes, read them back as a Record.
 
 A bag is a rosbag2 directory (``metadata.yaml`` + one ``.mcap``, written through the ``mcap``
-package's public writer, rosbag2 format version 9; :class:`BagWriter`) holding the raw CDR messages of three topics of one rig (the names are
-relative in the graph, so a bag may hold them under any namespace, e.g. ``/trms/state``):
+package's public writer, rosbag2 format version 9; :class:`BagWriter`) holding the raw CDR
+messages of three topics of one rig (the names are relative in the graph, so a bag may hold them
+under any namespace, e.g. ``/trms/state``):
 
 ``state`` (sensor_msgs/msg/JointState)
     ``header.stamp`` = time of the sample, ``position`` = [y1, y2].

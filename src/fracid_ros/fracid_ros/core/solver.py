@@ -370,10 +370,12 @@ def hop_basins(problem: OutputProblem, fit: dict, seed: int) -> dict:
     Levenberg-Marquardt, :data:`HOP_ITERATIONS`), on the full grid or, for a long record, on
     one at most :data:`HOP_GRID` sub-blocks long, and moves on from the best of them while that
     lowers the cost there, at most :data:`HOP_ROUNDS` rounds; the minimum found is refined on the
-    full grid and taken when it lowers the full cost too.  The global phase screens on coarse grids with a few starts; its minima can sit in a
-    valley next to the true one (measured on noise-free records of the validation corpus: a
-    solution at 10^3 to 10^5 times the true model's cost, which the local fit reaches from 2-20 %
-    of the box around the truth, but from no screening start).  Deterministic for a given ``seed``.
+    full grid and taken when it lowers the full cost too.
+
+    The global phase screens on coarse grids with a few starts; its minima can sit in a valley
+    next to the true one (measured on noise-free records of the validation corpus: a solution at
+    10^3 to 10^5 times the true model's cost, which the local fit reaches from 2-20 % of the box
+    around the truth, but from no screening start).  Deterministic for a given ``seed``.
     """
     factor = 1
     while problem.m_fine > factor * HOP_GRID:
