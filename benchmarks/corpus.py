@@ -28,6 +28,8 @@ kept is described by its ``spec`` (JSON), from which :func:`build` makes the rec
 
     python benchmarks/corpus.py --count 240 --seed 2026 --jobs 2 --json benchmarks/results/corpus.json
     python benchmarks/corpus.py --count 12 --seed 7 --quick       # a fast slice
+    python benchmarks/corpus.py --cases benchmarks/results/corpus.json --noise-free --jobs 2 \\
+        --json benchmarks/results/corpus_noise_free.json            # an earlier run's noise-free records
 
 A record that begins at the setpoint step is identified twice: as it is, and with the rest before
 it given (``rest_before``, as a user who started logging at the step knows it); its accuracy
@@ -553,12 +555,22 @@ def main() -> int:
     parser.add_argument('--jobs', type=int, default=1, help='records identified at once (processes)')
     parser.add_argument('--json', type=Path, help='the rows and the summary, rewritten after every record')
     parser.add_argument('--quick', action='store_true', help='candidates 128 (a fast slice)')
+    parser.add_argument('--cases', type=Path,
+                        help='a corpus JSON of an earlier run: identify its records again (not --count/--seed)')
+    parser.add_argument('--noise-free', action='store_true', help='with --cases: only its noise-free records')
     args = parser.parse_args()
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     rows = []
     began = time.perf_counter()
     options = {'candidates': 128} if args.quick else {}
-    work = [(args.seed + index, options) for index in range(args.count)]
+    if args.cases is not None:
+        # A row's seed is its case seed times 1000 plus the draw that gave a usable record.
+        earlier = json.loads(args.cases.read_text())['rows']
+        cases = [row['seed'] // 1000 for row in earlier if not args.noise_free or row['noise'] is None]
+        args.seed, args.count = (cases[0] if cases else args.seed), len(cases)
+    else:
+        cases = [args.seed + index for index in range(args.count)]
+    work = [(case, options) for case in cases]
     if args.jobs > 1:
         import multiprocessing
         pool = multiprocessing.get_context('spawn').Pool(args.jobs)
