@@ -13,8 +13,8 @@ on G1), so each output is fitted by:
 5. where the coarse grid misleads (it sees more misfit at the solution than the full grid),
    1-4 again on a finer one; where a fit of the whole record has a relay window that its
    transient swamps, 1-4 also with the window weighted up, as a seed;
-6. for the structure chosen, basin hopping at full resolution around its solution
-   (:func:`hop_basins`), unless the fit is exact already.
+6. for the structure chosen, basin hopping around its solution (:func:`hop_basins`) when its
+   fit leaves more of the relay window unexplained than the record's noise.
 
 Deterministic for a given seed.
 """
@@ -392,6 +392,8 @@ def hop_basins(problem: OutputProblem, fit: dict, seed: int) -> dict:
         if not costs[best] < (1.0 - HOP_GAIN) * grid_cost:
             break
         x, grid_cost, hopped = xs[best], float(costs[best]), True
+    if grid is not problem:
+        problem.evaluations += grid.evaluations         # the fit's figure counts the hopping too
     if not hopped:
         return fit
     if grid is not problem:
