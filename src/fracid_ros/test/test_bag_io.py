@@ -641,3 +641,13 @@ def test_fracid_recover_rebuilds_the_bag_and_says_how_much(tmp_path):
     assert cli.main(['recover', str(bag), '--out', str(tmp_path / 'back')]) == 0
     assert bag_io.read_record(tmp_path / 'back').as_array().shape == (6, 49)
     assert cli.main(['recover', str(tmp_path / 'none')]) == 2
+
+
+def test_a_bag_is_never_written_over_nor_after_it_was_closed(tmp_path):
+    writer = bag_io.BagWriter(tmp_path / 'run', TOPICS)
+    writer.close()
+    with pytest.raises(ValueError, match='the bag is closed'):
+        writer.write('/rig/state', 1, b'')
+    with pytest.raises(FileExistsError):
+        bag_io.BagWriter(tmp_path / 'run', TOPICS)
+    assert (tmp_path / 'run' / 'metadata.yaml').is_file()
