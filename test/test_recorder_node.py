@@ -467,6 +467,26 @@ def test_a_stray_future_stamp_or_a_restarted_source_leaves_later_recordings_whol
     assert len(bags) == 3                                 # the one ended by the restart too
 
 
+def test_a_recording_whose_states_jump_ahead_ends_and_says_the_states_between_were_lost(
+        ros_context, namespace, spin, wait, tmp_path, capfd):
+    # What a recorder too slow for a lockstep loop sees: its queue lost the oldest states, and the
+    # stream goes on 200 sample times later.  Nothing is filled there, and the log says why.
+    recorder, rig, probe = rig_graph(ros_context, namespace, tmp_path)
+    with spin(ros_context, [recorder, rig, probe]):
+        assert wait(rig.matched)
+        rig.status('idle')
+        rig.samples(range(0, 41))
+        rig.status('running', t0=10.0)
+        rig.samples(range(41, 50))
+        assert wait(lambda: recorder.recording, 5.0)
+        rig.samples(range(250, 262))
+        assert wait(lambda: not recorder.recording, 5.0)
+        assert not probe.datasets
+    log = capfd.readouterr().err
+    assert ('recording ended early: the state stamps jumped ahead from t = 12.25 s to t = 62.5 s '
+            '(201 sample times): the states between were lost') in log, log[-3000:]
+
+
 def test_shutting_down_while_recording_closes_the_bag(ros_context, namespace, spin, wait,
                                                       tmp_path):
     recorder, rig, probe = rig_graph(ros_context, namespace, tmp_path)

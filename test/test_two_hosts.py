@@ -254,6 +254,10 @@ def test_the_graph_identifies_g1_across_a_link_in_user_space_that_loses_and_dela
     errors = _errors(values)
     assert max(errors.values()) <= E_F_LIMIT, (errors, logs)
     recorder = (tmp_path / 'recorder.log').read_text()
+    # The writers keep STREAM_HISTORY samples, so the reliable protocol resends every frame the
+    # link lost, to the recorder too (with a history of 10, the lockstep loop had moved on and
+    # the record had holes, filled at a relay switch with the wrong input: e_f up to 4.8 %).
+    assert 'missing sample' not in recorder, recorder[-3000:]
     print(f'\nacross a link that lost {dropped} of {dropped + sum(c["forwarded"] for c in counts.values())} '
           f'frames ({100 * LOSS:g} %, {1e3 * DELAY:g} ms), e_f (%): '
           + ', '.join(f'{g} {e:.3f}' for g, e in errors.items()))

@@ -134,8 +134,9 @@ PARAMETERS = {
                              'topics are handled in pairing order (the executor serves the '
                              'subscriptions in turn, and a command can come in before its '
                              'state)'),
-    'queue_depth': _integer(1000, 1, 1_000_000, 'depth of the state and command subscriptions',
-                            read_only=True),
+    'queue_depth': _integer(20000, 1, 1_000_000, 'depth of the state and command subscriptions: '
+                            'the messages that may wait while the node is busy or slower than a '
+                            'lockstep loop (beyond it the oldest are lost)', read_only=True),
     'pairing_clock': (bag_io.PAIRING_CLOCKS[0], ParameterDescriptor(
         description='order of the messages for pairing each command with its state: publish = '
         'by publish time (DDS source timestamp), ties by receive time; needs the hosts\' clocks '
@@ -425,7 +426,7 @@ class RecorderNode(Node):
                         f'{last:.10g} s before it, t = {event.value[0]:.10g} s after): kept in '
                         'the bag, skipped for the dataset')
             elif held is not None:
-                self._restart_stream(*held)
+                self._restart_stream(*held, before=last, period=timeline.period)
         if verdict == stamps.NEXT:
             return event
         if verdict == stamps.HELD:
@@ -436,13 +437,22 @@ class RecorderNode(Node):
                 'skipped for the dataset')
         return event._replace(value=None)
 
-    def _restart_stream(self, held, value):
+    def _restart_stream(self, held, value, before=None, period=None):
         """The stamps began again at ``held``: end any recording, keep only what follows."""
-        self.get_logger().warning(
-            f'the state stamps began again at t = {value[0]:.10g} s (a restarted simulator, a '
-            'replay or another clock): a fresh record starts there')
+        t = value[0]
+        if before is not None and t > before:
+            # Forward: the states between were lost (a reader far behind its writer loses the
+            # oldest beyond queue_depth), or the source took another clock.
+            steps = f' ({(t - before) / period:.0f} sample times)' if period else ''
+            what = (f'the state stamps jumped ahead from t = {before:.10g} s to t = {t:.10g} s{steps}: '
+                    'the states between were lost (a node too slow for the stream loses the oldest '
+                    'beyond queue_depth) or the source took another clock')
+        else:
+            what = (f'the state stamps began again at t = {t:.10g} s (a restarted simulator, a '
+                    'replay or another clock)')
+        self.get_logger().warning(f'{what}: a fresh record starts there')
         if self._run is not None:
-            self._end(f'the state stamps began again at t = {value[0]:.10g} s')
+            self._end(what)
         buffer = self._buffer
         while buffer and buffer[0].key < held.key:
             buffer.popleft()

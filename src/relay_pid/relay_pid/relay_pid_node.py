@@ -9,7 +9,8 @@ Interface (all names relative, so the node runs under a namespace):
 
 * subscribes ``state`` (sensor_msgs/JointState, reliable, depth 10): ``position`` = [y1, y2],
   ``header.stamp`` = the time of the sample.  The stamp is the controller's clock.
-* publishes ``command`` (std_msgs/Float64MultiArray, reliable, depth 10): ``data`` = [u1, u2],
+* publishes ``command`` (std_msgs/Float64MultiArray, reliable, depth :data:`STREAM_HISTORY`,
+  so that a reader that lost one gets it again): ``data`` = [u1, u2],
   the inputs after the limits; exactly one per accepted ``state`` (a lockstep simulator waits
   for it), plus one safe command when the watchdog trips.
 * publishes ``experiment_status`` (diagnostic_msgs/DiagnosticArray, reliable, transient local,
@@ -71,6 +72,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+#: Depth of the ``command`` publisher's history: a reliable reader that lost a command (a frame
+#: dropped on the network) gets it again only while the writer holds it, and a lockstep loop
+#: publishes hundreds per second (trms_sim's ``state`` publisher has the same).
+STREAM_HISTORY = 1000
 #: Requests queued per service: the default 10 dropped 39 of 50 simultaneous calls, whose
 #: callers then waited for ever.
 SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
@@ -436,7 +441,10 @@ class RelayPidNode(Node):
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              history=HistoryPolicy.KEEP_LAST)
-        self._command_pub = self.create_publisher(Float64MultiArray, 'command', reliable)
+        self._command_pub = self.create_publisher(
+            Float64MultiArray, 'command',
+            QoSProfile(depth=STREAM_HISTORY, reliability=ReliabilityPolicy.RELIABLE,
+                       history=HistoryPolicy.KEEP_LAST))
         self._status_pub = self.create_publisher(DiagnosticArray, 'experiment_status', latched)
         self._state_sub = self.create_subscription(JointState, 'state', self._on_state, reliable)
         self._start_srv = self.create_service(Trigger, 'start_experiment', self._on_start,

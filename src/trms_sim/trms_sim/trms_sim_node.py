@@ -7,7 +7,7 @@ between them and the graph (topics per ``docs/interfaces.md``, relative names).
 
 Topics
 ------
-``state`` (published, ``sensor_msgs/JointState``, reliable, depth 10)
+``state`` (published, ``sensor_msgs/JointState``, reliable, depth :data:`STREAM_HISTORY`)
     One message per sample k: ``header.stamp`` = sim time :math:`t_k`, ``name`` = the plant's
     ``output_names``, ``position`` = measured outputs (noise included), ``velocity`` = the
     plant's ``velocity()`` (noise-free) where it has one, else empty.  Reliable, so both a
@@ -120,6 +120,12 @@ from trms_sim.plants import NONLINEAR_PLANTS
 from trms_sim.plants import plant_names
 
 MODES = ('realtime', 'lockstep')
+#: Depth of the ``state`` publisher's history.  A reliable reader that lost a sample (a frame
+#: dropped on the network) gets it again only while the writer still holds it: at 10, a lockstep
+#: loop at hundreds of samples per second had moved on before the next heartbeat asked for it,
+#: and the recorder's record had a hole.  A thousand samples are seconds of history at any rate
+#: the graph runs, for tens of kilobytes.
+STREAM_HISTORY = 1000
 
 _WARN_PERIOD = 5.0          # s between repeats of one throttled warning
 _START_POLL = 0.01          # s between checks of the lockstep start condition
@@ -264,8 +270,9 @@ class TrmsSimNode(Node):
         # mismatch), so they get none; the command subscription keeps the one that matters.
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
-        self._state_pub = self.create_publisher(JointState, 'state', reliable,
-                                                event_callbacks=quiet)
+        self._state_pub = self.create_publisher(
+            JointState, 'state', QoSProfile(depth=STREAM_HISTORY, reliability=ReliabilityPolicy.RELIABLE),
+            event_callbacks=quiet)
         self._clock_pub = (self.create_publisher(
             ClockMsg, '/clock', QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE),
             event_callbacks=quiet) if self._publish_clock else None)
