@@ -26,6 +26,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from diagnostic_msgs.msg import DiagnosticStatus
 from diagnostic_msgs.msg import KeyValue
 from fracid_ros import bag_io
+from fracid_ros import report
+from fracid_ros.offline import load_data
 from fracid_ros.recorder_node import RecorderNode
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
@@ -487,6 +489,25 @@ def test_a_recording_whose_states_jump_ahead_ends_and_says_the_states_between_we
             '(201 sample times): the states between were lost') in log, log[-3000:]
 
 
+def test_the_units_the_recorder_is_given_are_in_the_bag_and_the_offline_figures_name_them(
+        ros_context, namespace, spin, wait, tmp_path):
+    recorder, rig, probe = rig_graph(ros_context, namespace, tmp_path, output_units=['rad', 'rad'],
+                                     input_units=['V', 'V'])
+    with spin(ros_context, [recorder, rig, probe]):
+        assert wait(rig.matched)
+        rig.status('idle')
+        rig.samples(range(0, 41))
+        rig.status('running', t0=10.0)
+        rig.samples(range(41, 60))
+        assert wait(lambda: probe.datasets, 5.0)
+    bag = the_bag(tmp_path)
+    assert bag_io.signal_units(bag) == (('rad', 'rad'), ('V', 'V'))
+    data = load_data(bag)
+    assert data.units == (('rad', 'rad'), ('V', 'V'))
+    assert report.output_label(data.names, 0, data.units) == 'y1 [rad]'
+    assert report.input_label(1, data.units) == 'u2 [V]'
+
+
 def test_shutting_down_while_recording_closes_the_bag(ros_context, namespace, spin, wait,
                                                       tmp_path):
     recorder, rig, probe = rig_graph(ros_context, namespace, tmp_path)
@@ -512,6 +533,8 @@ def test_shutting_down_while_recording_closes_the_bag(ros_context, namespace, sp
     ('bag_prefix', 'a/b', ValueError),
     ('pairing_clock', 'wall', ValueError),
     ('flush_period', math.inf, InvalidParameterValueException),
+    ('output_units', ['rad'], ValueError),
+    ('input_units', ['V', 'V', 'V'], ValueError),
 ])
 def test_bad_settings_fail_at_construction(ros_context, name, value, error):
     with pytest.raises(error):
@@ -524,7 +547,7 @@ def test_parameters_have_descriptors_and_are_checked_at_run_time(ros_context):
     try:
         names = ['samples', 'window', 'pre_window', 'bag_directory', 'bag_prefix',
                  'stop_when_done', 'flush_period', 'reorder_delay', 'queue_depth',
-                 'pairing_clock']
+                 'output_units', 'input_units', 'pairing_clock']
         for name, descriptor in zip(names, node.describe_parameters(names)):
             assert descriptor.description, name
         assert node.get_parameter('samples').value == 256

@@ -43,6 +43,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 import datetime
 import functools
+import json
 from pathlib import Path
 import shutil
 import stat
@@ -91,12 +92,13 @@ from rosbags.typesys import get_typestore
 from rosbags.typesys import Stores
 import yaml
 
-__all__ = ['BadMessageError', 'BagTopic', 'BagWriter', 'COMMAND', 'MSGTYPES', 'NoRelaySwitchError',
-           'PAIRING_CLOCKS', 'PAIRING_CLOCK_KEY', 'Recovery', 'STATE', 'STATUS', 'STATUS_NAME',
-           'Samples', 'TOPICS', 'bag_summary', 'bag_topics', 'bridged', 'checked_record',
-           'command_sample', 'create_bag', 'output_names', 'pair_samples', 'pairing_key',
-           'pairing_order', 'read_messages', 'read_record', 'read_signals', 'record_from_samples',
-           'recover_bag', 'relay_status', 'state_sample', 'status_time', 'topic_names']
+__all__ = ['BadMessageError', 'BagTopic', 'BagWriter', 'COMMAND', 'INPUT_UNITS_KEY', 'MSGTYPES',
+           'NoRelaySwitchError', 'OUTPUT_UNITS_KEY', 'PAIRING_CLOCKS', 'PAIRING_CLOCK_KEY', 'Recovery',
+           'STATE', 'STATUS', 'STATUS_NAME', 'Samples', 'TOPICS', 'UNIT_LENGTH', 'bag_summary',
+           'bag_topics', 'bridged', 'checked_record', 'checked_units', 'command_sample', 'create_bag',
+           'output_names', 'pair_samples', 'pairing_key', 'pairing_order', 'read_messages',
+           'read_record', 'read_signals', 'record_from_samples', 'recover_bag', 'relay_status',
+           'signal_units', 'state_sample', 'status_time', 'topic_names', 'units_custom_data']
 
 # ------------------------------------------------------------------------------ writing
 @functools.lru_cache(maxsize=None)
@@ -472,6 +474,67 @@ def _decode(raw: bytes, msgtype: str):
 _PARSERS = {STATE: state_sample, COMMAND: command_sample}
 #: metadata.yaml custom_data key of the recorder's pairing clock
 PAIRING_CLOCK_KEY = 'fracid.pairing_clock'
+#: metadata.yaml custom_data keys of the units of [y1, y2] and [u1, u2] (JSON lists of two
+#: strings, '' for a unit not stated), as the recorder's output_units and input_units give them
+OUTPUT_UNITS_KEY = 'fracid.output_units'
+INPUT_UNITS_KEY = 'fracid.input_units'
+#: the longest unit a bag or a parameter may name
+UNIT_LENGTH = 32
+
+
+def checked_units(units, what: str) -> tuple[str, str]:
+    """
+    ``units`` as two unit strings ('' = not stated), e.g. ``('rad', 'rad')`` or ``('V', '')``.
+
+    :raises ValueError: not two strings, or one longer than :data:`UNIT_LENGTH` or with a
+        control character; the message names ``what`` and the value.
+    """
+    values = list(units) if not isinstance(units, str) else None
+    if values is None or len(values) != 2 or not all(isinstance(u, str) for u in values):
+        raise ValueError(f'{what} must be two unit strings (e.g. [rad, rad]; \'\' = not stated); '
+                         f'got {units!r}')
+    for unit in values:
+        if len(unit) > UNIT_LENGTH or any(ord(c) < 32 for c in unit):
+            raise ValueError(f'{what}: a unit is a short label without control characters '
+                             f'(at most {UNIT_LENGTH} characters); got {unit!r}')
+    return values[0].strip(), values[1].strip()
+
+
+def units_custom_data(output_units, input_units) -> dict[str, str]:
+    """The ``custom_data`` entries that state the signals' units (none for units not stated)."""
+    out = {}
+    for key, units, what in ((OUTPUT_UNITS_KEY, output_units, 'output_units'),
+                             (INPUT_UNITS_KEY, input_units, 'input_units')):
+        units = checked_units(units, what)
+        if any(units):
+            out[key] = json.dumps(list(units))
+    return out
+
+
+def _custom_data(reader) -> dict:
+    return getattr(getattr(reader.storage, 'metadata', None), 'custom', None) or {}
+
+
+def _recorded_units(custom: Mapping[str, str], key: str) -> tuple[str, str]:
+    try:
+        return checked_units(json.loads(custom[key]), key)
+    except (KeyError, TypeError, ValueError):
+        return '', ''       # not stated, or not in the form the recorder writes
+
+
+def signal_units(path: str | Path) -> tuple[tuple[str, str], tuple[str, str]]:
+    """
+    The units of the outputs [y1, y2] and of the inputs [u1, u2] the bag states in its
+    ``custom_data`` (:data:`OUTPUT_UNITS_KEY`, :data:`INPUT_UNITS_KEY`); '' where it states none.
+
+    :raises InvalidRecordError: as :func:`read_record`, for a bag that cannot be opened.
+    """
+    reader = _open_reader(Path(path))
+    try:
+        custom = _custom_data(reader)
+        return _recorded_units(custom, OUTPUT_UNITS_KEY), _recorded_units(custom, INPUT_UNITS_KEY)
+    finally:
+        reader.close()
 
 
 def _publish_times(reader, connections) -> dict[tuple[str, int, bytes], deque]:
@@ -506,8 +569,7 @@ def _publish_times(reader, connections) -> dict[tuple[str, int, bytes], deque]:
 
 def _pairing_clock(reader, pairing_clock: str | None) -> str:
     if pairing_clock is None:
-        custom = getattr(getattr(reader.storage, 'metadata', None), 'custom', None) or {}
-        recorded = custom.get(PAIRING_CLOCK_KEY)
+        recorded = _custom_data(reader).get(PAIRING_CLOCK_KEY)
         return recorded if recorded in PAIRING_CLOCKS else 'publish'
     pairing_key(None, 0, pairing_clock)     # ValueError for an unknown clock
     return pairing_clock

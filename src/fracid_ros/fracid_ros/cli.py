@@ -455,7 +455,7 @@ def _validate(args: argparse.Namespace, argv) -> int:
     if args.figure:
         from fracid_ros.report import plot_validation
         plot_validation(v, args.figure, title=f'Verification of {args.model.name} on {data.path.name}',
-                        t0=data.t0, names=data.names)
+                        t0=data.t0, names=data.names, units=data.units)
         print(f'# figure: {args.figure}')
     if args.report:
         from fracid_ros.report import write_validate_report

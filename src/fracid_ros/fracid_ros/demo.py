@@ -128,6 +128,11 @@ def node_commands(experiment: Experiment, args: argparse.Namespace) -> dict[str,
                 '-p', f'pre_window:={experiment.pre_window!r}',
                 '-p', f'bag_directory:={args.bag_directory.resolve()}',
                 '-p', f'bag_prefix:={args.bag_prefix or _stem(experiment.plant)}']
+    if experiment.plant == 'trms':      # the bag states the TRMS's units, for the reports' axes
+        from trms_sim.trms import INPUT_UNITS
+        from trms_sim.trms import OUTPUT_UNITS
+        recorder += ['-p', f'output_units:=[{",".join(OUTPUT_UNITS)}]',
+                     '-p', f'input_units:=[{",".join(INPUT_UNITS)}]']
     if getattr(args, 'executor', None):     # the simulator and the controller (see --executor)
         ros = ['--executor', args.executor, *ros]
     controller = pathlib.Path(experiment.controller_config)

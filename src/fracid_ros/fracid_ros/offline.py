@@ -85,6 +85,13 @@ class Data:
     record: Record | None = field(repr=False)
     topics: dict = field(default_factory=dict)      # bags: role -> topic read
     names: tuple = ('y1', 'y2')                     # the outputs' names (a bag's JointState names)
+    output_units: tuple = ('', '')                  # units of y1, y2 ('' = not stated; a bag's custom_data)
+    input_units: tuple = ('', '')                   # units of u1, u2
+
+    @property
+    def units(self) -> tuple:
+        """``(output_units, input_units)``, as the report's figures take them."""
+        return self.output_units, self.input_units
 
     @property
     def sample_time(self) -> float:
@@ -218,18 +225,20 @@ def _load_bag(path: Path, namespace, topics, t0, need_relay, max_samples, max_by
         raise InputTooLargeError(f'{path}: {read[bag_io.STATE]} holds {states} states; a record of at most '
                                  f'{max_samples} samples is read', 'samples')
     names = bag_io.output_names(path, namespace, topics=topics) or ('y1', 'y2')
+    output_units, input_units = bag_io.signal_units(path)
+    signals = {'names': names, 'output_units': output_units, 'input_units': input_units}
     if need_relay or t0 is not None:
         record = bag_io.read_record(path, namespace, topics=topics, t0=t0)
-        return Data(path, 'bag', record.t, record.u, record.y, record.t0, record, read, names)
+        return Data(path, 'bag', record.t, record.u, record.y, record.t0, record, read, **signals)
     samples, found_t0 = bag_io.read_signals(path, namespace, topics=topics)
     if found_t0 is not None:
         record = bag_io.record_from_samples(samples, found_t0, what=str(path))
-        return Data(path, 'bag', record.t, record.u, record.y, record.t0, record, read, names)
+        return Data(path, 'bag', record.t, record.u, record.y, record.t0, record, read, **signals)
     if len(samples) < 2:
         bag_io.record_from_samples(samples, 0.0, what=str(path))     # raises: too few samples
     data = np.column_stack([samples.t, samples.u, samples.y])
     t, u, y = _checked(path, data)
-    return Data(path, 'bag', t, u, y, None, None, read, names)
+    return Data(path, 'bag', t, u, y, None, None, read, **signals)
 
 
 # ------------------------------------------------------------------------------ model files

@@ -50,7 +50,8 @@ dataset and a later read of the bag agree.  Parameters take effect at the next r
 (complete or not) the node waits for the next experiment, with what it recorded as the start of
 the next pre-window.  ``pairing_clock`` is read-only too, and is written into the bag's
 ``metadata.yaml`` (``custom_data``), so that :func:`fracid_ros.bag_io.read_record` pairs the bag
-the same way.
+the same way.  ``output_units`` and ``input_units`` (two strings each, e.g. ``[rad, rad]`` and
+``[V, V]``; empty = not stated) go there too, for the axes of ``fracid``'s reports.
 """
 
 import bisect
@@ -137,6 +138,12 @@ PARAMETERS = {
     'queue_depth': _integer(20000, 1, 1_000_000, 'depth of the state and command subscriptions: '
                             'the messages that may wait while the node is busy or slower than a '
                             'lockstep loop (beyond it the oldest are lost)', read_only=True),
+    'output_units': (['', ''], ParameterDescriptor(
+        description='units of the outputs [y1, y2] (e.g. [rad, rad]; \'\' = not stated), written '
+        'into the bag (custom_data) for the reports\' axes', additional_constraints='two short strings')),
+    'input_units': (['', ''], ParameterDescriptor(
+        description='units of the inputs [u1, u2] (e.g. [V, V]), written into the bag likewise',
+        additional_constraints='two short strings')),
     'pairing_clock': (bag_io.PAIRING_CLOCKS[0], ParameterDescriptor(
         description='order of the messages for pairing each command with its state: publish = '
         'by publish time (DDS source timestamp), ties by receive time; needs the hosts\' clocks '
@@ -156,6 +163,8 @@ def _check(values):
     if not prefix.strip() or '/' in prefix or '\\' in prefix or prefix.startswith('.'):
         raise ValueError(f'bag_prefix must be a non-empty name without / that does not start '
                          f'with a dot; got {prefix!r}')
+    for name in ('output_units', 'input_units'):
+        bag_io.checked_units(values[name], name)
     clock = values['pairing_clock']
     if clock not in bag_io.PAIRING_CLOCKS:
         raise ValueError(f'pairing_clock must be publish or receive; got {clock!r}')
@@ -566,7 +575,9 @@ class RecorderNode(Node):
                 self._values['bag_directory'],
                 {names[t]: bag_io.MSGTYPES[t] for t in bag_io.TOPICS},
                 prefix=self._values['bag_prefix'], latched=[names[bag_io.STATUS]],
-                custom_data={bag_io.PAIRING_CLOCK_KEY: self._values['pairing_clock']})
+                custom_data={bag_io.PAIRING_CLOCK_KEY: self._values['pairing_clock'],
+                             **bag_io.units_custom_data(self._values['output_units'],
+                                                        self._values['input_units'])})
         except (OSError, InvalidRecordError) as exc:
             self.get_logger().error(f'cannot open a bag in {self._values["bag_directory"]}: '
                                     f'{exc}; recording the dataset without a bag')

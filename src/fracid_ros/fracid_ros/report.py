@@ -24,8 +24,9 @@ from fracid_ros.core.identification import ELEMENTS
 from fracid_ros.core.record import format_time
 import numpy as np
 
-__all__ = ['percent', 'plot_bode', 'plot_nyquist', 'plot_outputs', 'plot_record', 'plot_validation',
-           'write_compare_report', 'write_identify_report', 'write_validate_report']
+__all__ = ['NO_UNITS', 'input_label', 'output_label', 'percent', 'plot_bode', 'plot_nyquist', 'plot_outputs',
+           'plot_record', 'plot_validation', 'write_compare_report', 'write_identify_report',
+           'write_validate_report']
 
 # Colours of measured data, our models, the truth and the other model sets, in that order.
 MEASURED = '#555555'
@@ -59,16 +60,30 @@ def _save(fig, path: Path) -> Path:
 
 
 # ------------------------------------------------------------------------------ figures
-def _named(names, i: int) -> str:
-    """'y1' or, when the plant names its outputs, 'pitch (y1)'."""
+#: units of (outputs, inputs) when the record states none
+NO_UNITS = (('', ''), ('', ''))
+
+
+def _in(unit: str) -> str:
+    return f' [{unit}]' if unit else ''
+
+
+def output_label(names, i: int, units=NO_UNITS) -> str:
+    """'y1' or, when the plant names its outputs, 'pitch (y1)'; with its unit, 'pitch (y1) [rad]'."""
     name = names[i] if names else f'y{i + 1}'
-    return name if name == f'y{i + 1}' else f'{name} (y{i + 1})'
+    return (name if name == f'y{i + 1}' else f'{name} (y{i + 1})') + _in(units[0][i])
+
+
+def input_label(i: int, units=NO_UNITS) -> str:
+    """'u1', or 'u1 [V]' with its unit."""
+    return f'u{i + 1}' + _in(units[1][i])
 
 
 def plot_record(t, u, y, t0: float | None, path, *, title: str = 'Record', window=None,
-                segments=(), names=('y1', 'y2')) -> Path:
+                segments=(), names=('y1', 'y2'), units=NO_UNITS) -> Path:
     """
     The record: outputs above, inputs below, t0 marked, the identification window shaded.
+    ``units`` are the (outputs', inputs') units the record states, for the axes.
 
     ``window`` is ``(start, length)`` in s; ``segments`` the identification's segments
     (``{'kind', 'start', 'length'}``), of which a ``transient`` or ``record`` segment is shaded
@@ -79,9 +94,9 @@ def plot_record(t, u, y, t0: float | None, path, *, title: str = 'Record', windo
     for ax, values, name in ((axes[0], y, 'y'), (axes[1], u, 'u')):
         for i in range(2):
             ax.plot(t, values[:, i], lw=0.9, color=(MODEL, TRUTH)[i],
-                    label=f'{_named(names, i)}, u{i + 1}' if name == 'y' else None)
-        ax.set_ylabel('outputs ' + ', '.join(_named(names, i) for i in range(2)) if name == 'y'
-                      else 'inputs u1, u2 (applied)')
+                    label=f'{output_label(names, i, units)}, {input_label(i, units)}' if name == 'y' else None)
+        ax.set_ylabel('outputs ' + ', '.join(output_label(names, i, units) for i in range(2)) if name == 'y'
+                      else 'inputs ' + ', '.join(input_label(i, units) for i in range(2)) + ' (applied)')
         ax.grid(alpha=0.3)
     for ax in axes:
         for seg in segments:
@@ -104,7 +119,7 @@ def plot_record(t, u, y, t0: float | None, path, *, title: str = 'Record', windo
 
 
 def plot_outputs(result, t, y, path, *, title: str = 'Measured and model outputs over the window',
-                 names=('y1', 'y2')) -> Path:
+                 names=('y1', 'y2'), units=NO_UNITS) -> Path:
     """
     Measured and model outputs y1, y2 over the identification window, each with its residual
     (measured - model) in a panel below; e_t (eq. 35) and the fit in the legend.
@@ -125,12 +140,12 @@ def plot_outputs(result, t, y, path, *, title: str = 'Measured and model outputs
         ax.plot(tb, measured, color=MEASURED, lw=1.6, label='measured')
         ax.plot(tb, model, '--', color=MODEL, lw=1.2,
                 label=f'model ({fit.structure}), e_t = {fit.e_t:.3g}, fit {fit.fit_percent:.2f} %')
-        ax.set_ylabel(_named(names, i))
+        ax.set_ylabel(output_label(names, i, units))
         ax.grid(alpha=0.3)
         _legend_above(ax, ncol=2)
         below.plot(tb, measured - model, color=MODEL, lw=0.8)
         below.axhline(0.0, color='k', lw=0.5)
-        below.set_ylabel('residual')
+        below.set_ylabel('residual' + _in(units[0][i]))
         below.grid(alpha=0.3)
     axes[-1].set_xlabel('t (s); the samples of the relay window')
     fig.suptitle(title)
@@ -262,7 +277,7 @@ def percent(x) -> str:
 
 
 def plot_validation(validation, path, *, title: str = 'Verification: measured and model outputs',
-                    t0: float | None = None, names=('y1', 'y2')) -> Path:
+                    t0: float | None = None, names=('y1', 'y2'), units=NO_UNITS) -> Path:
     """Measured and model outputs over the record, the compared span shaded, errors in the legend."""
     plt = _pyplot()
     v = validation
@@ -276,7 +291,7 @@ def plot_validation(validation, path, *, title: str = 'Verification: measured an
             ax.axvspan(v.span[0], v.span[1], color='#7fb2ff', alpha=0.2, lw=0, label='compared span')
         if t0 is not None:
             ax.axvline(t0, color='k', ls='--', lw=1.0, label=f't0 = {format_time(t0)} s')
-        ax.set_ylabel(_named(names, i))
+        ax.set_ylabel(output_label(names, i, units))
         ax.grid(alpha=0.3)
         _legend_above(ax, ncol=4)
     axes[1].set_xlabel('t (s)')
@@ -316,8 +331,8 @@ def write_identify_report(directory, data, result, *, truth: dict | None = None,
     directory.mkdir(parents=True, exist_ok=True)
     plot_record(data.t, data.u, data.y, data.t0, directory / 'record.png',
                 title=f'Record {data.path.name}', window=(result.window_start, result.window),
-                segments=result.segments, names=data.names)
-    plot_outputs(result, data.t, data.y, directory / 'outputs.png', names=data.names)
+                segments=result.segments, names=data.names, units=data.units)
+    plot_outputs(result, data.t, data.y, directory / 'outputs.png', names=data.names, units=data.units)
     plot_nyquist(result.models, directory / 'nyquist.png', truth=truth, others=others, label=label)
     plot_bode(result.models, directory / 'bode.png', truth=truth, others=others, label=label)
     lines = [f'# Identification of {data.path.name}', '']
@@ -384,7 +399,8 @@ def write_compare_report(directory, data, comparison: dict, candidates: dict, la
     directory.mkdir(parents=True, exist_ok=True)
     window = (result.window_start, result.window) if result is not None else None
     plot_record(data.t, data.u, data.y, data.t0, directory / 'record.png', title=f'Record {data.path.name}',
-                window=window, segments=result.segments if result is not None else (), names=data.names)
+                window=window, segments=result.segments if result is not None else (), names=data.names,
+                units=data.units)
     plot_nyquist(candidates[ours], directory / 'nyquist.png', truth=truth, label=labels[ours],
                  others={labels[n]: m for n, m in candidates.items() if n != ours},
                  title='Nyquist plots: the truth and every model set')
@@ -410,7 +426,7 @@ def write_compare_report(directory, data, comparison: dict, candidates: dict, la
               '![Nyquist plots of the four elements](nyquist.png)', '',
               '![Bode plots of the four elements](bode.png)', '']
     if result is not None:
-        plot_outputs(result, data.t, data.y, directory / 'outputs.png', names=data.names)
+        plot_outputs(result, data.t, data.y, directory / 'outputs.png', names=data.names, units=data.units)
         lines += ['![Measured and model outputs over the window](outputs.png)', '']
     path = directory / 'report.md'
     path.write_text('\n'.join(lines))

@@ -290,6 +290,25 @@ def test_the_bag_s_recorded_pairing_clock_is_the_reader_s_default(tmp_path):
     np.testing.assert_array_equal(wrong[1:3], right[1:3, 1:])
 
 
+def test_the_units_a_bag_states_are_read_back_and_a_bag_that_states_none_has_none(tmp_path):
+    log = reordered_log(k_late=())
+    stated = write_published(tmp_path / 'stated', log,
+                             custom_data=bag_io.units_custom_data(['rad', 'rad'], ['V', '']))
+    assert bag_io.signal_units(stated) == (('rad', 'rad'), ('V', ''))
+    assert bag_io.signal_units(write_published(tmp_path / 'plain', log)) == (('', ''), ('', ''))
+    # Units not stated write no entry; a value not in the recorder's form reads as not stated.
+    assert bag_io.units_custom_data(['', ''], ['', '']) == {}
+    odd = write_published(tmp_path / 'odd', log, custom_data={bag_io.OUTPUT_UNITS_KEY: 'rad rad'})
+    assert bag_io.signal_units(odd) == (('', ''), ('', ''))
+
+
+@pytest.mark.parametrize('units', [['rad'], ['rad', 'rad', 'rad'], 'rad', ['rad', 3], ['m' * 33, ''],
+                                   ['rad\n', '']])
+def test_a_unit_that_is_not_a_short_label_is_refused_with_the_value(units):
+    with pytest.raises(ValueError, match='output_units'):
+        bag_io.checked_units(units, 'output_units')
+
+
 def test_bad_states_and_commands_are_skipped_with_a_warning(tmp_path):
     log = Log().status('idle')
     for k in range(30):

@@ -313,6 +313,7 @@ def test_the_outputs_take_the_names_the_plant_gives_them(tmp_path):
     assert data.names == ('pitch', 'yaw')
     assert load_data(next(b for b in SAMPLE_BAGS if '_g1_' in b.name)).names == ('y1', 'y2')
     # the figures label them so
-    from fracid_ros.report import _named
-    assert [_named(data.names, i) for i in range(2)] == ['pitch (y1)', 'yaw (y2)']
-    assert [_named(('y1', 'y2'), i) for i in range(2)] == ['y1', 'y2']
+    from fracid_ros.report import output_label
+    assert [output_label(data.names, i) for i in range(2)] == ['pitch (y1)', 'yaw (y2)']
+    assert [output_label(('y1', 'y2'), i) for i in range(2)] == ['y1', 'y2']
+    assert output_label(data.names, 1, (('rad', 'rad'), ('V', 'V'))) == 'yaw (y2) [rad]'

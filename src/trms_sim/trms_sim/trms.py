@@ -108,7 +108,9 @@ FloatArray = NDArray[np.float64]
 __all__ = [
     'DEFAULT_SAMPLE_TIME',
     'INPUT_LIMIT',
+    'INPUT_UNITS',
     'MAX_SUBSTEP',
+    'OUTPUT_UNITS',
     'PlantDivergedError',
     'PlantInputError',
     'RK4_STEP_BOUND',
@@ -125,6 +127,9 @@ DEFAULT_SAMPLE_TIME = 0.01
 #: Motor voltage limit (both inputs) in volts: "Motors' control voltages range from -2.5V to
 #: 2.5V" (``oelisei/TRMS`` ``Model/load_TRMS_Linear_Model.m``; saturation blocks +-2.5).
 INPUT_LIMIT = 2.5
+#: The units of the outputs (pitch, yaw) and of the inputs (main, tail motor voltage).
+OUTPUT_UNITS = ('rad', 'rad')
+INPUT_UNITS = ('V', 'V')
 #: Bound on :math:`h_{sub}\rho` (internal step times the fastest Jacobian eigenvalue modulus);
 #: RK4's relative error per step on :math:`\dot x = \lambda x` is about
 #: :math:`(h\lambda)^5/120 \approx 3\cdot 10^{-9}` here.
