@@ -10,7 +10,7 @@
     stop_when_done: true    # call relay_pid's stop_experiment once the dataset is out
     flush_period: 1.0       # wall s between pushes of the bag's open chunk to the file
     reorder_delay: 0.1      # wall s a message waits after it was taken, so that the three topics are handled in pairing order
-    queue_depth: 20000      # depth of the state and command subscriptions (read-only): what may wait while the node is busy
+    queue_depth: 5000       # depth of the state and command subscriptions (read-only): what may wait while the node is busy
     # output_units: [rad, rad]  # the units of [y1, y2] and [u1, u2], written into the bag for the
     # input_units: [V, V]       # reports' axes (the TRMS's; not stated by default)
     pairing_clock: publish  # pair commands with states by publish time (receive: by receive time; read-only)

@@ -135,9 +135,10 @@ PARAMETERS = {
                              'topics are handled in pairing order (the executor serves the '
                              'subscriptions in turn, and a command can come in before its '
                              'state)'),
-    'queue_depth': _integer(20000, 1, 1_000_000, 'depth of the state and command subscriptions: '
+    'queue_depth': _integer(5000, 1, 1_000_000, 'depth of the state and command subscriptions: '
                             'the messages that may wait while the node is busy or slower than a '
-                            'lockstep loop (beyond it the oldest are lost)', read_only=True),
+                            'lockstep loop (beyond it the oldest are lost; Fast DDS\'s own limits '
+                            'keep a few thousand however deep)', read_only=True),
     'output_units': (['', ''], ParameterDescriptor(
         description='units of the outputs [y1, y2] (e.g. [rad, rad]; \'\' = not stated), written '
         'into the bag (custom_data) for the reports\' axes', additional_constraints='two short strings')),
