@@ -454,13 +454,25 @@ def score(spec: dict, columns: dict, info: dict, **options) -> dict:
            'families': [spec['plant']['elements'][g]['family'] for g in ELEMENTS],
            'coupling': spec['plant']['coupling'], 'samples': info['samples'],
            'input_correlation': info['input_correlation']}
+    told_too = spec['logging'] == 'at' and spec['steps'] != 'none'
+
+    def told(record):
+        # The record begins at the step: a user who knows the rest before it says so.
+        try:
+            fit = identify(record, window=info['window'], rest_before=(0.0, 0.0, 0.0, 0.0), **options)
+        except (InvalidRecordError, IdentificationError) as exc:
+            return {'ok': False, 'error': f'{type(exc).__name__}: {exc}'}
+        return {'ok': bool(fit.ok), 'worst_e_f': max(frequency_error(fit.models[g], info['truth'][g],
+                                                                     info['w_c'][g]) for g in ELEMENTS)}
     try:
         record = to_record(columns)
         result = identify(record, window=info['window'], **options)
     except (InvalidRecordError, IdentificationError) as exc:
         # refused with a reason: what the product must do when the record allows no fit
-        out.update(status='refused', ok=False, error=f'{type(exc).__name__}: {exc}',
-                   elapsed=time.perf_counter() - began)
+        out.update(status='refused', ok=False, error=f'{type(exc).__name__}: {exc}')
+        if told_too and isinstance(exc, IdentificationError):
+            out['told'] = told(record)
+        out['elapsed'] = time.perf_counter() - began
         return out
     except Exception as exc:         # noqa: BLE001 - a benchmark records every crash
         out.update(status='crash', error=f'{type(exc).__name__}: {exc}', elapsed=time.perf_counter() - began)
@@ -473,11 +485,8 @@ def score(spec: dict, columns: dict, info: dict, **options) -> dict:
     out['e_f'] = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in ELEMENTS}
     out['gain_error'] = {g: static_gain_error(result.models[g], info['truth'][g]) for g in ELEMENTS}
     out['worst_e_f'] = max(out['e_f'].values())
-    if spec['logging'] == 'at' and spec['steps'] != 'none':
-        # The record begins at the step: a user who knows the rest before it says so.
-        told = identify(record, window=info['window'], rest_before=(0.0, 0.0, 0.0, 0.0), **options)
-        out['told'] = {'ok': bool(told.ok), 'worst_e_f': max(frequency_error(told.models[g], info['truth'][g],
-                                                                             info['w_c'][g]) for g in ELEMENTS)}
+    if told_too:
+        out['told'] = told(record)
     bands = getattr(result, 'uncertainty', None)
     if bands:
         out['band'] = {}
@@ -496,19 +505,24 @@ def summarise(rows: list) -> dict:
     scored = [r for r in rows if 'e_f' in r]
     ok = [r for r in scored if r['ok']]
     clean = [r for r in scored if r['noise'] is None and abs(r['input_correlation']) <= 0.9]
+    # A record that begins at the step counts the fit with the rest given, also where the fit
+    # without it was refused before a model.
+    told_only = [r for r in rows if 'e_f' not in r and 'worst_e_f' in r.get('told', {})]
+    clean = [r for r in scored + told_only if r['noise'] is None and abs(r['input_correlation']) <= 0.9]
     for r in clean:
-        if 'told' in r:
+        if 'worst_e_f' in r.get('told', {}):
             r['accuracy_e_f'] = r['told']['worst_e_f']
-    clean_unfitted = [r for r in rows if 'e_f' not in r and r['noise'] is None and abs(r['input_correlation']) <= 0.9]
+    clean_unfitted = [r for r in rows if 'e_f' not in r and r not in told_only and r['noise'] is None
+                      and abs(r['input_correlation']) <= 0.9]
     noisy20 = [r for r in scored if r['noise'] == 20.0]
     out = {
         'records': len(rows), 'crashes': len(crashed), 'ok': len(ok),
         'refused_with_model': len(scored) - len(ok), 'refused_without_model': len(rows) - len(scored) - len(crashed),
         'ok_worse_than_10': sum(1 for r in ok if r['worst_e_f'] > 10.0),
         'clean_separable': len(clean) + len(clean_unfitted), 'clean_separable_unfitted': len(clean_unfitted),
-        'clean_within_1': sum(1 for r in clean if r.get('accuracy_e_f', r['worst_e_f']) <= 1.0),
-        'clean_within_5': sum(1 for r in clean if r.get('accuracy_e_f', r['worst_e_f']) <= 5.0),
-        'ok_told_worse_than_10': sum(1 for r in scored if r.get('told', {}).get('ok') and r['told']['worst_e_f'] > 10),
+        'clean_within_1': sum(1 for r in clean if r.get('accuracy_e_f', r.get('worst_e_f', math.inf)) <= 1.0),
+        'clean_within_5': sum(1 for r in clean if r.get('accuracy_e_f', r.get('worst_e_f', math.inf)) <= 5.0),
+        'ok_told_worse_than_10': sum(1 for r in rows if r.get('told', {}).get('ok') and r['told']['worst_e_f'] > 10),
         'median_worst_20db': float(np.median([r['worst_e_f'] for r in noisy20])) if noisy20 else None,
         'records_20db': len(noisy20),
     }

@@ -253,6 +253,12 @@ class Rig(Node):
     def status(self, message, t0=math.nan, **values):
         self.status_pub.publish(self.status_msg(message, t0, **values))
 
+    def lead_in(self):
+        """Idle, samples 0..40, then the relays in at t0 = 10 s (sample 40 is the last before)."""
+        self.status('idle')
+        self.samples(range(0, 41))
+        self.status('running', t0=10.0)
+
     def expected(self, ks, t0):
         """The 6 x N dataset of the good samples ks."""
         ks = list(ks)
@@ -415,9 +421,7 @@ def test_one_bad_or_stray_sample_in_a_recording_costs_that_sample_only(
     recorder, rig, probe = rig_graph(ros_context, namespace, tmp_path)
     with spin(ros_context, [recorder, rig, probe]):
         assert wait(rig.matched)
-        rig.status('idle')
-        rig.samples(range(0, 41))
-        rig.status('running', t0=10.0)
+        rig.lead_in()
         rig.samples(range(41, 45))
         FAULTS[fault](rig)
         rig.samples(range(46, 62))
@@ -476,9 +480,7 @@ def test_a_recording_whose_states_jump_ahead_ends_and_says_the_states_between_we
     recorder, rig, probe = rig_graph(ros_context, namespace, tmp_path)
     with spin(ros_context, [recorder, rig, probe]):
         assert wait(rig.matched)
-        rig.status('idle')
-        rig.samples(range(0, 41))
-        rig.status('running', t0=10.0)
+        rig.lead_in()
         rig.samples(range(41, 50))
         assert wait(lambda: recorder.recording, 5.0)
         rig.samples(range(250, 262))
@@ -495,9 +497,7 @@ def test_the_units_the_recorder_is_given_are_in_the_bag_and_the_offline_figures_
                                      input_units=['V', 'V'])
     with spin(ros_context, [recorder, rig, probe]):
         assert wait(rig.matched)
-        rig.status('idle')
-        rig.samples(range(0, 41))
-        rig.status('running', t0=10.0)
+        rig.lead_in()
         rig.samples(range(41, 60))
         assert wait(lambda: probe.datasets, 5.0)
     bag = the_bag(tmp_path)
