@@ -569,6 +569,7 @@ def main() -> int:
     parser.add_argument('--jobs', type=int, default=1, help='records identified at once (processes)')
     parser.add_argument('--json', type=Path, help='the rows and the summary, rewritten after every record')
     parser.add_argument('--quick', action='store_true', help='candidates 128 (a fast slice)')
+    parser.add_argument('--restarts', type=int, default=0, help='the identification\'s restarts option')
     parser.add_argument('--cases', type=Path,
                         help='a corpus JSON of an earlier run: identify its records again (not --count/--seed)')
     parser.add_argument('--noise-free', action='store_true', help='with --cases: only its noise-free records')
@@ -577,6 +578,8 @@ def main() -> int:
     rows = []
     began = time.perf_counter()
     options = {'candidates': 128} if args.quick else {}
+    if args.restarts:
+        options['restarts'] = args.restarts
     if args.cases is not None:
         # A row's seed is its case seed times 1000 plus the draw that gave a usable record.
         earlier = json.loads(args.cases.read_text())['rows']

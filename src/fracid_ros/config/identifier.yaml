@@ -18,4 +18,5 @@
     candidates: 0          # Sobol candidates per path (a power of two); 0 = 512
     local_starts: 8        # candidate pairs refined by local least squares
     seed: 0                # seed of the global search
+    restarts: 0            # independent searches again for an output left unexplained (each about one search)
     fit_process: true      # each fit in a child process (its own interpreter and core); false: in the worker thread

@@ -147,6 +147,9 @@ def _identification_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument('--local-starts', type=_int_at_least(1), metavar='N',
                    help='best distinct candidate pairs refined by local least squares (default 8)')
     g.add_argument('--seed', type=int, help='seed of the global search (default 0)')
+    g.add_argument('--restarts', type=_int_at_least(0), metavar='N',
+                   help='independent searches from other starts for an output whose fit leaves more of the '
+                        'relay window unexplained than the noise (default 0; each costs about one search)')
     g.add_argument('--progress', action=argparse.BooleanOptionalAction, default=None,
                    help='show the stages of the global search on stderr (default: when stderr is a terminal)')
 
@@ -306,7 +309,7 @@ def options_from_args(args: argparse.Namespace, **overrides) -> IdentificationOp
         bounds['tau'] = args.tau_bounds
     given = {name: getattr(args, name) for name in (
         'structure', 'samples', 'window', 'start', 'criterion', 'transient', 'rest_before', 'steady_window',
-        'candidates', 'local_starts', 'seed') if getattr(args, name, None) is not None}
+        'candidates', 'local_starts', 'seed', 'restarts') if getattr(args, name, None) is not None}
     given.update(overrides)
     return IdentificationOptions(bounds=Bounds(**bounds), fixed_delays=dict(args.fixed_delay), **given)
 

@@ -151,6 +151,9 @@ SETTINGS = {
                        'squares', 1, 1024),
     'seed': _s(_INTEGER, 0, 'seed of the global search (the fit is deterministic for a seed)',
                0, (1 << 31) - 1),
+    'restarts': _s(_INTEGER, 0, 'independent searches from other starts for an output whose fit '
+                   'leaves more of the relay window unexplained than the noise (each costs about one '
+                   'search)', 0, 16),
 }
 
 
@@ -194,7 +197,8 @@ def options_from_parameters(values):
             structure=v['structure'], samples=v['samples'] or None, window=v['window'] or None,
             criterion=v['criterion'], transient=v['transient'], bounds=Bounds(**bounds),
             rest_before=tuple(v['rest_before']) if v['rest_before'] is not None and len(v['rest_before']) else None,
-            candidates=v['candidates'] or None, local_starts=v['local_starts'], seed=v['seed'])
+            candidates=v['candidates'] or None, local_starts=v['local_starts'], seed=v['seed'],
+            restarts=v['restarts'])
     except TypeError as exc:
         raise ValueError(str(exc)) from None
 

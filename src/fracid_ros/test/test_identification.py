@@ -127,6 +127,8 @@ def test_a_window_too_short_is_refused(relay_record):
     (dict(fixed_delays={'g13': 1.0}), 'unknown element'),
     (dict(fixed_delays={'g12': -1.0}), 'fixed delay of g12 must be >= 0'),
     (dict(transient='maybe'), 'transient must be one of'),
+    (dict(restarts=-1), 'restarts must be an integer >= 0; got -1'),
+    (dict(restarts=True), 'restarts must be an integer'),
 ])
 def test_invalid_options_name_the_value(kwargs, match):
     with pytest.raises(ValueError, match=match):

@@ -228,3 +228,43 @@ def test_a_noise_spike_the_controller_sees_is_no_move_of_the_outputs_before_the_
     record = Record.from_arrays(t, u[:, 0], u[:, 1], y_early[:, 0], y_early[:, 1], t0=float(t[300]))
     rest, why_not = initial_rest(record)
     assert rest == 0 and 'does not start at rest' in why_not
+
+
+def _candidate(sse, relay_rms, noise=1e-6):
+    from fracid_ros.core.identification import _Candidate
+    stats = {'fit_percent': 90.0, 'relay_rms': relay_rms, 'precision': 1e-12, 'sse': sse}
+    return _Candidate('window', 'fo1', problem=None, fit={'x': None}, stats=stats, bic=0.0, data=None)
+
+
+def test_restarts_search_again_only_an_unexplained_fit_and_keep_one_better_on_both_counts(monkeypatch):
+    # The decision of identification._restarted, with the searches stood in for: each restart
+    # returns the next of `trials` (sse, relay_rms); the kept fit explains both better.
+    from fracid_ros.core import identification
+    from fracid_ros.core.identification import IdentificationOptions
+    trials = []
+
+    def fake_fit_output(problem, options, label, **kwargs):
+        return {'x': None, 'seed': options.seed}
+
+    def fake_refine(problem, fit, i, data):
+        sse, relay = trials.pop(0)
+        return problem, fit, {'fit_percent': 90.0, 'relay_rms': relay, 'precision': 1e-12, 'sse': sse}
+
+    monkeypatch.setattr(identification, 'fit_output', fake_fit_output)
+    monkeypatch.setattr(identification, '_refine_until_precise', fake_refine)
+    monkeypatch.setattr(identification, '_hopped', lambda candidate, i, options, noise: candidate)
+    options = IdentificationOptions(restarts=3)
+    # explained down to the noise: no search
+    same, ran = identification._restarted(_candidate(1.0, 1e-6), 0, options, noise_rms=1e-6)
+    assert ran == 0 and same.stats['sse'] == 1.0
+    # lower sse but more of the relay window left: not kept; then one better on both: kept, and
+    # it is explained, so the third restart does not run
+    trials[:] = [(0.5, 2e-3), (0.2, 4e-6), (0.0, 0.0)]
+    best, ran = identification._restarted(_candidate(1.0, 1e-3), 0, options, noise_rms=1e-6)
+    assert ran == 2 and best.stats['sse'] == 0.2 and best.stats['relay_rms'] == 4e-6
+    assert best.fit['seed'] == 2 * identification.RESTART_SEED_STEP
+    assert trials == [(0.0, 0.0)]
+    # none of them better: the first fit stays
+    trials[:] = [(2.0, 1e-3), (1.5, 5e-4), (0.9, 2e-3)]
+    best, ran = identification._restarted(_candidate(1.0, 1e-3), 0, options, noise_rms=1e-6)
+    assert ran == 3 and best.stats['sse'] == 1.0

@@ -131,6 +131,12 @@ class IdentificationOptions:
         Evaluation sub-blocks per block; None: enough that a sub-block is no wider than a sample.
     seed : int
         Seed of the Sobol scrambling (the result is deterministic for a given seed).
+    restarts : int
+        Independent searches (other scramblings) for an output whose fit, after basin hopping,
+        still leaves more of the relay window unexplained than the noise; a restart is kept when
+        it explains both the fitted rows and the relay window better.  0 (the default): none.
+        Each costs about one more search of that output, and on a plant that the model class
+        cannot explain (the nonlinear TRMS) every one ends in the same minimum.
 
     """
 
@@ -148,6 +154,7 @@ class IdentificationOptions:
     steady_window: float | None = None
     oversample: int | None = None
     seed: int = 0
+    restarts: int = 0
 
     def __post_init__(self) -> None:
         if self.structure not in STRUCTURES:
@@ -175,6 +182,8 @@ class IdentificationOptions:
                 raise ValueError(f'fixed delay of {name} must be >= 0; got {value!r}')
         if self.candidates is not None:
             check_resolution(self.candidates)
+        if isinstance(self.restarts, bool) or not isinstance(self.restarts, (int, np.integer)) or self.restarts < 0:
+            raise ValueError(f'restarts must be an integer >= 0; got {self.restarts!r}')
         if self.local_starts < 1:
             raise ValueError(f'local_starts must be >= 1; got {self.local_starts}')
         if self.steady_window is not None and not (math.isfinite(self.steady_window) and self.steady_window > 0):
@@ -503,6 +512,12 @@ def _choose(fitted: dict, i: int, options, tau_box, delay_box) -> tuple[_Candida
     return _best(window), strategy, notes
 
 
+def _explained(stats: dict, noise_rms: float) -> bool:
+    """The fit leaves no more of the relay window than the evaluation's precision or the noise."""
+    return (stats['fit_percent'] >= EXACT_FIT_PERCENT or stats['relay_rms'] <= EXACT_MARGIN * stats['precision']
+            or stats['relay_rms'] <= NOISE_MARGIN * noise_rms)
+
+
 def _hopped(candidate: _Candidate, i: int, options: IdentificationOptions, noise_rms: float) -> _Candidate:
     """
     The chosen fit of output i after basin hopping (:func:`~fracid_ros.core.solver.hop_basins`).
@@ -512,14 +527,47 @@ def _hopped(candidate: _Candidate, i: int, options: IdentificationOptions, noise
     evaluation's precision, or down to the noise, has no better minimum to find.
     """
     stats = candidate.stats
-    if (stats['fit_percent'] >= EXACT_FIT_PERCENT or stats['relay_rms'] <= EXACT_MARGIN * stats['precision']
-            or stats['relay_rms'] <= NOISE_MARGIN * noise_rms):
+    if _explained(stats, noise_rms):
         return candidate
     fit = hop_basins(candidate.problem, candidate.fit, options.seed + 7907 * (i + 1))
     if fit is candidate.fit:
         return candidate
     stats = output_statistics(candidate.problem, fit['x'], i, candidate.data.relay_rows)
     return replace(candidate, fit=fit, stats=stats)
+
+
+#: Seed step between the independent searches of :func:`_restarted` (a prime, so that no restart
+#: repeats the scrambling of another output's search or of basin hopping).
+RESTART_SEED_STEP = 104729
+
+
+def _restarted(candidate: _Candidate, i: int, options: IdentificationOptions,
+               noise_rms: float) -> tuple[_Candidate, int]:
+    """
+    The chosen fit of output i, or a better one from up to ``options.restarts`` independent
+    searches; also how many ran.
+
+    Which distinct candidate pairs start the local fits moves with the Sobol sample, so the
+    global phase is chaotic in its seed: on noise-free corpus records whose fit missed the true
+    valley (e.g. 2134001, 2140000) one scrambling in two or three found it.  A fit that, after
+    basin hopping, still leaves more of the relay window unexplained than the noise is searched
+    again, on the same problem and structure, from other scramblings (each hopped too); one that
+    leaves less of both the fitted rows and the relay window is kept, and the restarts stop once
+    one is explained.
+    """
+    best, ran = candidate, 0
+    emphasis = candidate.data.relay_rows if candidate.kind == 'record' else None
+    for r in range(1, options.restarts + 1):
+        if _explained(best.stats, noise_rms):
+            break
+        again = replace(options, seed=options.seed + RESTART_SEED_STEP * r)
+        fit = fit_output(candidate.problem, again, f'y{i + 1}', emphasis=emphasis, repeat=True)
+        problem, fit, stats = _refine_until_precise(candidate.problem, fit, i, candidate.data)
+        trial = _hopped(replace(candidate, problem=problem, fit=fit, stats=stats), i, again, noise_rms)
+        ran += 1
+        if trial.stats['sse'] < best.stats['sse'] and trial.stats['relay_rms'] <= best.stats['relay_rms']:
+            best = trial
+    return best, ran
 
 
 def _band(candidate: _Candidate, j: int, block_width: float):
@@ -605,6 +653,7 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
             seeds = {s: [c.fit['x']] for s, c in fitted[kind].items()}
         chosen, strategy, choice_notes = _choose(fitted, i, options, tau_box, delay_box)
         chosen = _hopped(chosen, i, options, floor[i])
+        chosen, strategy['restarts'] = _restarted(chosen, i, options, floor[i])
         strategy['hopped'] = bool(chosen.fit.get('hopped', False))
         strategies[label] = strategy
         notes.extend(choice_notes)
@@ -623,7 +672,9 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
             reasons.append(f'{label}: the model leaves {100 * unexplained / signal:.1f} % (RMS) of the relay window '
                            f'unexplained where the record\'s noise is {100 * noise_rms / signal:.2f} %: it misses '
                            f'part of the response (another structure, a nonlinear plant, a disturbance, or parts '
-                           f'of the record that disagree)')
+                           f'of the record that disagree)'
+                           + ('' if options.restarts else '; on a linear plant the search may have missed the '
+                              'minimum: restarts = 2 searches again from other starts'))
         params = {}
         for j in range(2):
             name = f'g{i + 1}{j + 1}'
