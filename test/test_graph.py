@@ -610,6 +610,9 @@ def test_relay_pid_killed_mid_experiment_holds_the_lockstep_and_a_restarted_one_
             t0 = float(probe.status('experiment_status', 'running')['t0'])
             assert wait(lambda: sim.sim_time >= t0 + 30.0, 30.0, 0.005), sim.sim_time
             relay_pid.kill()
+            # A command relay_pid sent just before it died may still be on its way (it was one
+            # sample ahead once in a whole-suite run): the plant steps once more for it, then stops.
+            time.sleep(0.5)
             frozen = sim.sim_time
             time.sleep(3.0)
             assert sim.sim_time == frozen       # lockstep: no step without a command
