@@ -549,7 +549,7 @@ def _restarted(candidate: _Candidate, i: int, options: IdentificationOptions,
 
     Which distinct candidate pairs start the local fits moves with the Sobol sample, so the
     global phase is chaotic in its seed: on noise-free corpus records whose fit missed the true
-    valley (e.g. 2134001, 2140000) one scrambling in two or three found it.  A fit that, after
+    valley (2134001, 2140000) one scrambling in two to four found it.  A fit that, after
     basin hopping, still leaves more of the relay window unexplained than the noise is searched
     again, on the same problem and structure, from other scramblings (each hopped too); one that
     leaves less of both the fitted rows and the relay window is kept, and the restarts stop once
