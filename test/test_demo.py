@@ -27,6 +27,13 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 DEMO_TIMEOUT = 180.0        # wall s (about 15 s on two cores)
 
 
+def node_log(tmp_path, node):
+    """The lines a node of the demo logged (rcl's log files under ROS_LOG_DIR)."""
+    lines = [line for path in sorted((tmp_path / 'log').glob('*.log'))
+             for line in path.read_text(errors='replace').splitlines() if f'.{node}]' in line]
+    return '\n'.join(lines[-40:])
+
+
 @pytest.mark.parametrize('executor', ['single', 'events'])
 def test_the_demo_on_g1_prints_four_models_and_leaves_the_bag_and_the_model_json(tmp_path, executor):
     # events: trms_sim and relay_pid on rclpy's EventsExecutor (the demo's --executor)
@@ -49,7 +56,8 @@ def test_the_demo_on_g1_prints_four_models_and_leaves_the_bag_and_the_model_json
     assert sorted(printed) == list(ELEMENTS)
     (bag,) = [p for p in bags.iterdir() if p.is_dir()]
     record = bag_io.read_record(bag)
-    assert record.t[0] == 0.0 and 300.0 <= record.t0 <= 320.0
+    assert record.t[0] == 0.0 and 300.0 <= record.t0 <= 320.0, (record.t[0], record.t0,
+                                                                 node_log(tmp_path, 'recorder'))
     model = json.loads(bag.with_name(bag.name + '.model.json').read_text())
     assert model['structure'] == 'fo1' and model['warnings'] == []
     assert model['diagnostics'] == {'ok': True, 'reasons': []}

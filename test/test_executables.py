@@ -226,7 +226,8 @@ def test_sigint_at_random_moments_ends_each_executable_of_a_running_graph_with_s
         extra = {'relay_pid': ['-p', 'settle.check:=false'],
                  'recorder': ['-p', 'samples:=256', '-p', f'bag_directory:={run_dir / "bags"}'],
                  'identifier': ['-p', 'structure:=fo1'],
-                 'trms_sim': ['-p', 'lockstep_subscribers:=3']}   # relay_pid, recorder, starter
+                 # relay_pid, the recorder and the starter
+                 'trms_sim': ['-p', 'lockstep_subscribers:=3', '-p', 'lockstep_start_hold:=1.0']}
         starter = Starter(ros_context, namespace)
         processes = {}
         anchor = starter.started if round_ % 2 else None

@@ -408,7 +408,7 @@ def test_the_nodes_as_separate_processes_identify_g1(
         'relay_pid': [executable('relay_pid', 'relay_pid'), *ros, str(PID_CONFIG)],
         # relay_pid and the recorder: lockstep waits for both, so the record starts at rest
         'trms_sim': [executable('trms_sim', 'trms_sim'), *ros, str(SIM_CONFIG),
-                     '-p', 'lockstep_subscribers:=2'],
+                     '-p', 'lockstep_subscribers:=2', '-p', 'lockstep_start_hold:=1.0'],
     }
     probe = Probe(ros_context, namespace, clock=True)
     procs, logs = {}, {}
@@ -539,7 +539,7 @@ def test_a_simulator_killed_mid_experiment_aborts_it_and_a_restarted_one_runs_th
     probe = Probe(ros_context, namespace, clock=True)
     with Restartable(ros_context, tmp_path, 'trms_sim', 'trms_sim', '--ros-args', '-r',
                      f'__ns:={namespace}', '--params-file', str(SIM_CONFIG),
-                     '-p', 'lockstep_subscribers:=2') as sim, \
+                     '-p', 'lockstep_subscribers:=2', '-p', 'lockstep_start_hold:=1.0') as sim, \
             spin(ros_context, [pid, recorder, identifier, probe]):
         sim.start()
         assert wait(lambda: probe.sim_time >= START_AT, 60.0, 0.005), (probe.sim_time, sim.logs())

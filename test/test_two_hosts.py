@@ -167,7 +167,8 @@ def _experiment(hosts, tmp_path, domain, during=None):
     ros = ['--ros-args', '-r', f'__ns:={namespace}', '--params-file']
     extra = {'identifier': ['-p', 'structure:=fo1'],
              'recorder': ['-p', f'samples:={SAMPLES}', '-p', f'bag_directory:={tmp_path / "bags"}'],
-             'relay_pid': [], 'trms_sim': ['-p', 'lockstep_subscribers:=2']}
+             'relay_pid': [], 'trms_sim': ['-p', 'lockstep_subscribers:=2',
+                                                 '-p', 'lockstep_start_hold:=1.0']}
     procs, logs = {}, {}
 
     def start(name, ns, command):

@@ -38,6 +38,7 @@ from fracid_ros.core.models import FractionalModel
 
 PLANT_NAMES = ('trms', 'g1', 'g2')
 SETTLE_RETRY = 1.0          # wall s between start_experiment calls refused as "not settled"
+START_HOLD = 1.0            # wall s trms_sim's lockstep waits with the graph connected (lockstep_start_hold)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,11 +144,12 @@ def node_commands(experiment: Experiment, args: argparse.Namespace) -> dict[str,
         # The settle bands of the shipped settings are for noise-free outputs; the call comes at
         # the preset's t0, which is settled by design.
         relay_pid += ['-p', 'settle.check:=false']
-    # lockstep waits for both readers of state (relay_pid and the recorder): the record then
-    # starts at sample 0, at rest
+    # lockstep waits for both readers of state (relay_pid and the recorder), matched for a second
+    # (the readers' side of a match can trail the simulator's): the record then starts at
+    # sample 0, at rest
     sim = [_executable('trms_sim', 'trms_sim'), *ros, '-p', f'plant:={experiment.plant}',
            '-p', f'mode:={args.mode}', '-p', f'real_time_factor:={args.real_time_factor!r}',
-           '-p', 'lockstep_subscribers:=2']
+           '-p', 'lockstep_subscribers:=2', '-p', f'lockstep_start_hold:={START_HOLD!r}']
     if args.snr is not None:
         sim += ['-p', f'noise.snr_db:={args.snr!r}', '-p', f'seed:={args.seed}']
     if args.mode == 'realtime':

@@ -385,6 +385,19 @@ def test_lockstep_waits_for_lockstep_subscribers_before_sample_0(ros_context, sp
     assert [s[0] for s in driver.states[:10]] == stamps[:10]
 
 
+def test_lockstep_holds_sample_0_for_lockstep_start_hold_once_the_graph_is_connected(
+        ros_context, spin, wait):
+    # A reader in another process can match after the simulator sees it: the hold lets it catch up.
+    sim = sim_node(ros_context, plant='g1', mode='lockstep', lockstep_start_hold=0.6)
+    driver = Driver(ros_context, lambda k, msg: [1.0, 0.0] if k < 4 else None)
+    with spin(ros_context, [sim, driver]):
+        assert wait(lambda: driver.matched() and sim._state_pub.get_subscription_count() > 0, 5.0)
+        matched = time.monotonic()
+        assert wait(lambda: len(driver.states) >= 5, 10.0), driver.states
+    assert driver.states[0][4] - matched >= 0.5
+    assert [s[0] for s in driver.states] == [k * 250_000_000 for k in range(5)]
+
+
 def test_a_best_effort_state_subscriber_still_gets_every_lockstep_sample(
         ros_context, spin, wait):
     sim = sim_node(ros_context, plant='g2', mode='lockstep')

@@ -25,16 +25,17 @@ Topics
 Parameters (read-only after start-up; ranges in the descriptors)
 -----------------------------------------------------------------
 ``plant`` (``'trms'``): ``trms``, ``g1``, ``g2``, ``f1`` or the path of a YAML plant file;
-``sample_time`` (0.0 = the plant's default, [0, 10] s); ``mode`` (``'realtime'`` |
-``'lockstep'``); ``real_time_factor`` (1.0, [0.01, 1000]); ``publish_clock`` (False, realtime
-only); ``lockstep_timeout`` (1.0 s, 0 = never re-publish); ``lockstep_subscribers`` (1, the
-``state`` subscriptions lockstep waits for); ``noise.std`` ([0.0, 0.0], one or two
-values); ``noise.snr_db`` (inf = off, [-100, inf]); ``noise.calibration_samples`` (100);
-``seed`` (0; -1 = fresh entropy); ``command_timeout`` (5.0 s, realtime: without a command
+``sample_time`` (0.0 = the plant's default, [0, 10] s); ``mode`` (``'realtime'`` | ``'lockstep'``);
+``real_time_factor`` (1.0, [0.01, 1000]); ``publish_clock`` (False, realtime only);
+``lockstep_timeout`` (1.0 s, 0 = never re-publish); ``lockstep_subscribers`` (1, the ``state``
+subscriptions lockstep waits for); ``lockstep_start_hold`` (0.0 s, [0, 60]: how long the graph must
+have stayed connected before sample 0; 1 s for readers in other processes); ``noise.std`` ([0.0,
+0.0], one or two values); ``noise.snr_db`` (inf = off, [-100, inf]); ``noise.calibration_samples``
+(100); ``seed`` (0; -1 = fresh entropy); ``command_timeout`` (5.0 s, realtime: without a command
 for this long, as when the controller died, the plant gets ``safe_input``, with a warning, until
 commands come again; 0 = hold the last command for ever); ``safe_input`` ([u1, u2], empty = the
-input the plant started with); ``initial_state`` (``'rest'``, or numbers: the TRMS's six
-states, or for a linear plant the input held before t = 0, whose steady state it starts in).
+input the plant started with); ``initial_state`` (``'rest'``, or numbers: the TRMS's six states, or
+for a linear plant the input held before t = 0, whose steady state it starts in).
 Write floats as floats in parameter files (``0.0``, not ``0``): the types are strict.
 
 Modes
@@ -55,7 +56,12 @@ Modes
     publisher has ``lockstep_subscribers`` matched subscriptions and the command subscription a
     matched publisher; with a recorder in another process, 2: each process discovers the
     simulator on its own, and at hundreds of samples per wall second a recorder matched a
-    second after the controller misses the record's start at rest),
+    second after the controller misses the record's start at rest) and has stayed so for
+    ``lockstep_start_hold`` wall seconds.  The hold is there because the match this node sees is
+    its writer's: the reader's side of the same match can come later (under load, a recorder in
+    another process was seen to miss the first 470 states of a run at about 1000 samples/s,
+    which a volatile reader never gets again; the demo and the launch file hold 1 s, within one
+    process the match is immediate and 0 is the default),
     then **the next command that arrives is the command for sample k**: the node applies it
     (or holds the last good one if it is malformed), steps and publishes sample k + 1.
     ``Float64MultiArray`` has no stamp, so the pairing is by order: a controller must answer
@@ -192,6 +198,9 @@ class TrmsSimNode(Node):
         subscribers = declare('lockstep_subscribers', 1, _int_range(
             1, 1000, 'lockstep: matched state subscriptions (the controller, a recorder, ...) '
             'to wait for before sample 0')).value
+        start_hold = declare('lockstep_start_hold', 0.0, _float_range(
+            0.0, 60.0, 'lockstep: wall s the graph must stay connected before sample 0 (the '
+            'readers\' side of a match can trail the writer\'s)')).value
         noise_std = declare('noise.std', [0.0, 0.0], _text(
             'measurement noise standard deviation per output (one value: both)',
             'one or two values >= 0')).value
@@ -286,6 +295,8 @@ class TrmsSimNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._timeout = float(timeout)
         self._subscribers = int(subscribers)
+        self._start_hold = float(start_hold)
+        self._connected_at = None     # monotonic s since the lockstep start condition holds
         self._awaiting = False
         self._published_at = 0.0
         self._watchdog = None
@@ -487,9 +498,17 @@ class TrmsSimNode(Node):
         self._command = (u1, u2)
 
     def _on_start_poll(self) -> None:
-        if (self._timer is None or self._state_pub.get_subscription_count() < self._subscribers
+        if self._timer is None:
+            return  # an executor that queues timer events may call once more
+        if (self._state_pub.get_subscription_count() < self._subscribers
                 or self._command_sub.get_publisher_count() < 1):
-            return  # (None: an executor that queues timer events may call once more)
+            self._connected_at = None
+            return
+        now = time.monotonic()
+        if self._connected_at is None:
+            self._connected_at = now
+        if now - self._connected_at < self._start_hold:
+            return
         self.destroy_timer(self._timer)
         self._timer = None
         if self._publish(self._plant.output()):
