@@ -105,6 +105,18 @@ def test_causal_convolution_is_the_toeplitz_product():
                                atol=1e-12)
 
 
+def test_causal_convolution_and_the_series_inverse_hold_at_lengths_that_are_not_powers_of_two():
+    # the transforms take 2-3-5 lengths (haar._fft_size): no wrap-around at any length
+    rng = np.random.default_rng(4)
+    for m in (1, 2, 3, 7, 45, 100, 713, 1027):
+        a, b = rng.standard_normal((2, m))
+        np.testing.assert_allclose(causal_convolve(a, b), np.convolve(a, b)[:m], atol=1e-11 * m)
+        d = block_pulse_integral_row(np.array([0.7]), m, 0.05)
+        d[:, 0] += 1.5
+        g = series_inverse(d)
+        np.testing.assert_allclose(causal_convolve(d, g)[0], np.eye(1, m)[0], atol=1e-10)
+
+
 @pytest.mark.parametrize('m, exc, match', [
     (3, ValueError, 'power of two'),
     (1, ValueError, 'power of two'),

@@ -226,25 +226,31 @@ def _held_rows(alpha, m, h, delay, derivatives):
     s = np.broadcast_to(np.asarray(delay, dtype=float) / h, a.shape)
     if np.any(~np.isfinite(s)) or np.any(s < 0):
         raise ValueError(f'delays must be finite and >= 0; got {delay!r}')
+    # x0 at q is x1 at q - 1 (and 0 at q = 0, where (-s)_+ = 0): each power is taken once, on
+    # x1, and the x0 terms are the same numbers one place on (bit for bit: q - s = (q - 1) + 1 - s).
     q = np.arange(m, dtype=float)
     x1 = np.clip(q + 1.0 - s[..., None], 0.0, None)
-    x0 = np.clip(q - s[..., None], 0.0, None)
     aa = a[..., None]
+    positive = x1 > 0
     with np.errstate(divide='ignore', invalid='ignore'):
-        p1 = np.where(x1 > 0, np.power(x1, aa), 0.0)
-        p0 = np.where(x0 > 0, np.power(x0, aa), 0.0)
+        p1 = np.where(positive, np.power(x1, aa), 0.0)
     scale = np.exp(a * np.log(h) - gammaln(a + 1.0))[..., None]
-    row = scale * (p1 - p0)
+    row = scale * _first_difference(p1)
     if not derivatives:
         return row
     with np.errstate(divide='ignore', invalid='ignore'):
-        l1 = np.where(x1 > 0, p1 * np.log(np.where(x1 > 0, x1, 1.0)), 0.0)
-        l0 = np.where(x0 > 0, p0 * np.log(np.where(x0 > 0, x0, 1.0)), 0.0)
-        d1 = np.where(x1 > 0, np.power(np.maximum(x1, 1e-3), aa - 1.0), 0.0)
-        d0 = np.where(x0 > 0, np.power(np.maximum(x0, 1e-3), aa - 1.0), 0.0)
-    d_alpha = row * (np.log(h) - digamma(a + 1.0))[..., None] + scale * (l1 - l0)
-    d_delay = -aa / h * scale * (d1 - d0)
+        l1 = np.where(positive, p1 * np.log(np.where(positive, x1, 1.0)), 0.0)
+        d1 = np.where(positive, np.power(np.maximum(x1, 1e-3), aa - 1.0), 0.0)
+    d_alpha = row * (np.log(h) - digamma(a + 1.0))[..., None] + scale * _first_difference(l1)
+    d_delay = -aa / h * scale * _first_difference(d1)
     return row, d_alpha, d_delay
+
+
+def _first_difference(v: FloatArray) -> FloatArray:
+    """``v[q] - v[q - 1]`` along the last axis, with ``v[-1] = 0``."""
+    out = v.copy()
+    out[..., 1:] -= v[..., :-1]
+    return out
 
 
 def delay_row(delay: float, m: int, h: float) -> FloatArray:
@@ -305,7 +311,14 @@ def haar_delay_matrix(delay: float, m: int, t_final: float = 1.0) -> FloatArray:
 
 
 def _fft_size(n: int) -> int:
-    return 1 << max(1, int(n - 1).bit_length())
+    """
+    The shortest transform length of at least ``n`` whose factors are small primes.
+
+    Not the next power of two: a record's grid rarely is one, and pocketfft is as fast on lengths
+    of 2, 3 and 5 (measured on rows of the TRMS record's 11 396 blocks: 23 040 points took a
+    quarter of the time of 32 768, of which much is memory traffic; at 713 blocks, 0.76).
+    """
+    return _fft.next_fast_len(max(2, int(n)), real=True)
 
 
 #: threads for a batch of transforms (scipy.fft's ``workers``; ``FRACID_FFT_WORKERS`` sets it).
