@@ -314,9 +314,9 @@ def _fft_size(n: int) -> int:
     """
     The shortest transform length of at least ``n`` whose factors are small primes.
 
-    Not the next power of two: a record's grid rarely is one, and pocketfft is as fast on lengths
-    of 2, 3 and 5 (measured on rows of the TRMS record's 11 396 blocks: 23 040 points took a
-    quarter of the time of 32 768, of which much is memory traffic; at 713 blocks, 0.76).
+    Not the next power of two: a record's grid rarely is one, and pocketfft is as fast per point
+    on lengths of factors 2, 3 and 5 (measured in the fit of the TRMS sample bag, 11 396 blocks:
+    23 040 points instead of 32 768, the transforms' time 18.1 s instead of 27.0).
     """
     return _fft.next_fast_len(max(2, int(n)), real=True)
 
