@@ -339,10 +339,11 @@ def main(argv: list[str] | None = None) -> int:
     procs: dict[str, subprocess.Popen] = {}
     env = dict(os.environ, PYTHONUNBUFFERED='1')
     code = 1
+    stopped = set()             # the processes the demo ended itself once the record was in
 
     def alive_or_raise():
         for name, proc in procs.items():
-            if proc.poll() is not None and not (name == 'trms_sim' and proc.returncode == 0):
+            if proc.poll() is not None and not (name in stopped and proc.returncode == 0):
                 tail = pathlib.Path(logs.name, f'{name}.log').read_text()[-2000:]
                 raise RuntimeError(f'{name} exited with {proc.returncode}:\n{tail}')
         if time.monotonic() - began > args.timeout:
@@ -408,10 +409,15 @@ def main(argv: list[str] | None = None) -> int:
             if (args.mode == 'lockstep' and status and status[1] == 'done'
                     and procs['trms_sim'].poll() is None):
                 # The record is in (the recorder stops the experiment once it has it): a lockstep
-                # simulator would only take the CPU from the fit.
-                procs['trms_sim'].send_signal(signal.SIGINT)
-                procs['trms_sim'].wait(timeout=15.0)
-                _say(f'experiment recorded; simulator stopped at sim t = {watcher.sim_time:.1f} s')
+                # simulator would only take the CPU from the fit.  The controller goes with it:
+                # without states its watchdog would command the safe input with an error.
+                for name in ('trms_sim', 'relay_pid'):
+                    stopped.add(name)
+                    procs[name].send_signal(signal.SIGINT)
+                for name in ('trms_sim', 'relay_pid'):
+                    procs[name].wait(timeout=15.0)
+                _say(f'experiment recorded; simulator and controller stopped at sim t = '
+                     f'{watcher.sim_time:.1f} s')
             time.sleep(0.05)
         model_at, msg = watcher.model
         models, values = models_from_event(msg)
