@@ -58,10 +58,10 @@ Modes
     simulator on its own, and at hundreds of samples per wall second a recorder matched a
     second after the controller misses the record's start at rest) and has stayed so for
     ``lockstep_start_hold`` wall seconds.  The hold is there because the match this node sees is
-    its writer's: the reader's side of the same match can come later (under load, a recorder in
-    another process was seen to miss the first 470 states of a run at about 1000 samples/s,
-    which a volatile reader never gets again; the demo and the launch file hold 1 s, within one
-    process the match is immediate and 0 is the default),
+    its writer's: the reader's side of the same match can come later, and a volatile reader
+    never gets what was sent before (the likely cause of a recorder's record, in a loaded CI run
+    at about 1000 samples/s, that began at sample 471; the demo and the launch file hold 1 s,
+    within one process the match is immediate and 0 is the default),
     then **the next command that arrives is the command for sample k**: the node applies it
     (or holds the last good one if it is malformed), steps and publishes sample k + 1.
     ``Float64MultiArray`` has no stamp, so the pairing is by order: a controller must answer
