@@ -258,6 +258,8 @@ def test_autotune_on_the_trms_keeps_gains_measured_better_or_restores_the_shippe
         # plant: one kept run measured 1.48 times the predicted IAE (the model misses the pitch
         # resonance), others within 15 %
         assert new['ratio'] is not None and 0.0 < new['ratio'] < 5.0, new
+        # and the reason says so when the ratio is outside autotune.prediction_tolerance (0.5)
+        assert (not 1 / 1.5 <= new['ratio'] <= 1.5) == ('model does not describe the new loops' in report['reason'])
         assert max(new['measured']['overshoot']) <= 25.0
         kept = [new['pids'][i][k] for i in range(2) for k in ('kp', 'ki', 'kd')]
         assert [v for loop in OLD for v in gains[loop]] == pytest.approx(kept)

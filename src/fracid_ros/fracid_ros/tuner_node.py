@@ -909,7 +909,9 @@ class TunerNode(Node):
         report['new']['ratio'] = decisions.prediction_ratio(new.iae_total, report['new']['predicted']['iae_total'])
         decision = decisions.after_new_verification(
             new.iae_total, new.finite, old.iae_total, self.get_parameter('autotune.improvement_min').value,
-            max(result.new.robustness.ms), self.get_parameter('ms_max').value)
+            max(result.new.robustness.ms), self.get_parameter('ms_max').value,
+            predicted=report['new']['predicted']['iae_total'],
+            tolerance=self.get_parameter('autotune.prediction_tolerance').value)
         if decision.restored:
             self._restore_old_gains()
         return self._autotune_done(result, report, decision, started)

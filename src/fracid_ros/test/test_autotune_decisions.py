@@ -64,6 +64,24 @@ def test_the_new_gains_stay_only_when_they_measure_better_within_the_ms_limit(ne
         assert word in decision.reason, decision.reason
 
 
+def test_new_gains_kept_outside_their_prediction_stay_with_that_said():
+    # measured better than the old gains, but 1.82 times their own prediction
+    decision = autotune.after_new_verification(0.5447, True, 0.5589, 0.0, 2.384, 2.5, predicted=0.3,
+                                               tolerance=0.5)
+    assert (decision.state, decision.kept, decision.restored) == ('applied', True, False)
+    assert decision.reason.startswith('measured IAE 0.5447 < 0.5589 of the old gains')
+    assert 'they measured 1.82 times their predicted IAE 0.3, outside [1/1.5, 1.5]' in decision.reason
+    assert 'may not hold on the plant' in decision.reason
+    # within the tolerance (the TRMS run of 2026-12-23: 1.45 times), or without one, nothing is added
+    for predicted, tolerance in ((0.3753, 0.5), (0.3, 0.0), (None, 0.5)):
+        quiet = autotune.after_new_verification(0.5447, True, 0.5589, 0.0, 2.384, 2.5, predicted=predicted,
+                                                tolerance=tolerance)
+        assert quiet.reason.endswith('new gains kept'), quiet.reason
+    # restored gains are restored for their own reasons
+    restored = autotune.after_new_verification(0.7, True, 0.5589, 0.0, 2.384, 2.5, predicted=0.3, tolerance=0.5)
+    assert restored.restored and 'but they measured' not in restored.reason
+
+
 def test_a_decision_is_one_of_the_three_end_states():
     with pytest.raises(ValueError, match='applied, kept or restored'):
         autotune.Decision('failed', False, False, '')

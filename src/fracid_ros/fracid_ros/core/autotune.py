@@ -15,7 +15,9 @@ own:
    than the abort bound: the old gains go back at once;
 4. :func:`after_new_verification`: the new gains stay when their measured total IAE is below
    ``(1 - improvement_min)`` times the old gains' and every Ms is within ``ms_max``; otherwise
-   the old gains go back.
+   the old gains go back.  New gains that stay although they measured outside the prediction
+   tolerance of their own predicted IAE stay with that said: the model did not describe them,
+   so neither their predicted response nor their Ms on the model is known to hold.
 
 A :class:`Decision` says the end state (``tuning_status``'s ``applied``, ``kept`` or
 ``restored``), whether the new gains are on the plant and whether the old ones were put back;
@@ -86,10 +88,17 @@ def after_aborted_verification(why: str) -> Decision:
 
 
 def after_new_verification(new_iae: float, new_finite: bool, old_iae: float, improvement_min: float,
-                           ms: float, ms_max: float) -> Decision:
+                           ms: float, ms_max: float, predicted: float | None = None,
+                           tolerance: float = 0.0) -> Decision:
     """
     The new gains measured: kept (``applied``) when finite, below ``(1 - improvement_min)`` times
     the old IAE, and with the largest Ms ``ms`` within ``ms_max``; else restored, with each reason.
+
+    With the new gains' ``predicted`` IAE and a ``tolerance`` (``autotune.prediction_tolerance``),
+    kept gains whose measured IAE lies outside ``[1 / (1 + tolerance), 1 + tolerance]`` times the
+    prediction are still kept (they measured better), and the reason says that the model did not
+    describe them.  (On the TRMS, kept gains measured 1.45 and 1.48 times their prediction: inside
+    the default tolerance of 0.5, the same band that decides whether the old loops are described.)
     """
     bound = (1.0 - improvement_min) * old_iae
     why = []
@@ -99,6 +108,13 @@ def after_new_verification(new_iae: float, new_finite: bool, old_iae: float, imp
         why.append(f'Ms {ms:.3f} > ms_max {ms_max:g}')
     if why:
         return Decision('restored', False, True, '; '.join(why) + ': old gains restored')
-    return Decision('applied', True, False,
-                    f'measured IAE {new_iae:.4g} < {old_iae:.4g} of the old gains, Ms {ms:.3f} <= {ms_max:g}: '
-                    'new gains kept')
+    reason = (f'measured IAE {new_iae:.4g} < {old_iae:.4g} of the old gains, Ms {ms:.3f} <= {ms_max:g}: '
+              'new gains kept')
+    ratio = None if predicted is None else prediction_ratio(new_iae, predicted)
+    if tolerance and predicted is not None and (ratio is None
+                                                or not 1.0 / (1.0 + tolerance) <= ratio <= 1.0 + tolerance):
+        shown = 'n/a' if ratio is None else f'{ratio:.3g}'
+        reason += (f'; but they measured {shown} times their predicted IAE {predicted:.4g}, outside '
+                   f'[1/{1 + tolerance:g}, {1 + tolerance:g}] (autotune.prediction_tolerance): the model does '
+                   f'not describe the new loops, and their Ms {ms:.3f} on it may not hold on the plant')
+    return Decision('applied', True, False, reason)
