@@ -150,6 +150,9 @@ def _identification_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument('--restarts', type=_int_at_least(0), metavar='N',
                    help='independent searches from other starts for an output whose fit leaves more of the '
                         'relay window unexplained than the noise (default 0; each costs about one search)')
+    g.add_argument('--noise-model', choices=('auto', 'off'), dest='noise_model',
+                   help='auto (default): refit an output by prediction error through an autoregressive model '
+                        'of its coloured residuals, where that explains the record as well; off: output error')
     g.add_argument('--progress', action=argparse.BooleanOptionalAction, default=None,
                    help='show the stages of the global search on stderr (default: when stderr is a terminal)')
 
@@ -309,7 +312,7 @@ def options_from_args(args: argparse.Namespace, **overrides) -> IdentificationOp
         bounds['tau'] = args.tau_bounds
     given = {name: getattr(args, name) for name in (
         'structure', 'samples', 'window', 'start', 'criterion', 'transient', 'rest_before', 'steady_window',
-        'candidates', 'local_starts', 'seed', 'restarts') if getattr(args, name, None) is not None}
+        'candidates', 'local_starts', 'seed', 'restarts', 'noise_model') if getattr(args, name, None) is not None}
     given.update(overrides)
     return IdentificationOptions(bounds=Bounds(**bounds), fixed_delays=dict(args.fixed_delay), **given)
 

@@ -268,3 +268,98 @@ def test_restarts_search_again_only_an_unexplained_fit_and_keep_one_better_on_bo
     trials[:] = [(2.0, 1e-3), (1.5, 5e-4), (0.9, 2e-3)]
     best, ran = identification._restarted(_candidate(1.0, 1e-3), 0, options, noise_rms=1e-6)
     assert ran == 3 and best.stats['sse'] == 1.0
+
+
+def test_the_noise_autoregression_recovers_its_coefficients_and_calls_white_noise_white():
+    from fracid_ros.core.statistics import noise_autoregression
+    rng = np.random.default_rng(3)
+    e = rng.standard_normal(20000)
+    v = np.zeros_like(e)
+    for k in range(2, len(e)):                         # A(q) = 1 - 1.2 q^-1 + 0.5 q^-2
+        v[k] = 1.2 * v[k - 1] - 0.5 * v[k - 2] + e[k]
+    # two segments: the lags never cross from one into the other
+    ar = noise_autoregression([v[:12000], v[12000:] + 50.0 - v[12000]], 4)
+    assert ar['order'] == 2
+    np.testing.assert_allclose(ar['coefficients'], [1.2, -0.5], atol=0.03)
+    assert ar['variance'] == pytest.approx(1.0, rel=0.05)
+    # the peak of sigma^2 / |A(e^jw)|^2 is at the resonance of A
+    w = np.linspace(0.0, np.pi, 20001)
+    true_peak = np.max(1.0 / np.abs(1 - 1.2 * np.exp(-1j * w) + 0.5 * np.exp(-2j * w)) ** 2)
+    assert ar['peak'] == pytest.approx(true_peak, rel=0.15)
+    white = noise_autoregression([e], 4)
+    assert white['order'] == 0 and white['coefficients'].size == 0
+    assert white['peak'] == pytest.approx(white['variance'])
+
+
+def test_the_whitened_criterion_is_the_prediction_error_through_the_noise_model():
+    m, a = 400, 0.8
+    value = np.sin(0.05 * np.arange(m))
+    problem = _unit_problem(value)
+    whitened = problem.whitened([a])
+    r = np.random.default_rng(1).standard_normal((3, m))
+    # A(q) r_k = r_k - a r_(k-1) along the rows, then the segment's (filtered) level projected out
+    filtered = r.copy()
+    filtered[:, 1:] -= a * r[:, :-1]
+    level = np.ones(m)
+    level[1:] -= a
+    expected = filtered - np.outer(filtered @ level / (level @ level), level)
+    np.testing.assert_allclose(whitened.weighted(r.copy()), expected, atol=1e-12)
+    # a constant is the level: nothing of it is left, filtered or not
+    assert np.abs(whitened.weighted(np.full((1, m), 3.0))).max() < 1e-12
+    # without a noise model the problem is the output-error one
+    np.testing.assert_allclose(problem.whitened(None).weighted(r.copy()), problem.weighted(r.copy()))
+    np.testing.assert_allclose(whitened.wy, expected_wy := whitened.weighted(value[None].copy())[0])
+    assert np.isfinite(expected_wy).all()
+
+
+def _coloured_noise(std, a, seed):
+    """First-order autoregressive measurement noise of standard deviation ``std`` (the loops see it)."""
+    rng = np.random.default_rng(seed)
+    state = np.zeros(2)
+
+    def noise(t, y):
+        nonlocal state
+        state = a * state + np.sqrt(1.0 - a * a) * rng.standard_normal(2)
+        return np.asarray(y, dtype=float) + std * state
+    return noise
+
+
+def test_coloured_noise_in_the_loops_is_fitted_through_an_autoregressive_noise_model(relay_record):
+    clean = g1_record()
+    win = (clean.t >= clean.t0) & (clean.t < clean.t0 + 128.0)
+    std = 0.1 * clean.y[win].std(axis=0)                  # 20 dB over the relay window
+    record = g1_record(noise=_coloured_noise(std, 0.9, 1))
+    result = identify(record, structure='fo1')
+    for label in ('y1', 'y2'):
+        model = result.strategy[label]['noise_model']
+        assert model['used'] is True and model['order'] >= 1, model
+        assert model['coefficients'][0] == pytest.approx(0.9, abs=0.05)
+        assert 1.0 <= model['output_error_cost_ratio'] <= model['allowed_ratio']
+    assert result.to_json()['diagnostics']['strategy']['y1']['noise_model']['used'] is True
+    plain = identify(record, structure='fo1', noise_model='off')
+    assert plain.strategy['y1']['noise_model'] == {'order': 0, 'used': False, 'why': 'off'}
+    assert plain.models['g11'] != result.models['g11']
+    # white noise keeps output error; a noise-free record is left as it is
+    white = identify(g1_record(noise=gaussian_noise(std, 1)), structure='fo1')
+    assert all(s['noise_model']['why'].startswith('the residuals are white enough') for s in white.strategy.values())
+    exact = identify(relay_record('G1'), structure='fo1')
+    assert all(s['noise_model']['why'] == 'the record has no measurable noise' for s in exact.strategy.values())
+
+
+def test_a_structure_that_does_not_hold_keeps_its_output_error_fit_where_the_noise_model_explains_worse():
+    # A first order with delay fitted to the fractional G2 at 40 dB: the residuals are the
+    # misfit, coloured; a refit through their autoregression that explains the record clearly
+    # worse in output error is not taken for a noise model.
+    preset = get_preset('G2')
+
+    def record(noise=None):
+        rec = run_relay_experiment(make_plant('g2', preset['sample_time']), make_controller(preset),
+                                   preset['duration'], preset['t0'], noise=noise)
+        return Record.from_dataset_array(rec.as_array())
+    clean = record()
+    std = 0.01 * clean.y[clean.t >= clean.t0].std(axis=0)
+    result = identify(record(gaussian_noise(std, 0)), structure='foptd')
+    assert not result.ok
+    kept = [s['noise_model'] for s in result.strategy.values() if not s['noise_model']['used']]
+    assert kept and all('the residuals are not only noise' in m['why'] for m in kept), result.strategy
+    assert all(m['output_error_cost_ratio'] > m['allowed_ratio'] for m in kept)

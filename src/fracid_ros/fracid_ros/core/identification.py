@@ -64,7 +64,9 @@ from fracid_ros.core.solver import hop_basins
 from fracid_ros.core.statistics import band_frequencies
 from fracid_ros.core.statistics import band_radius
 from fracid_ros.core.statistics import EXACT_FIT_PERCENT
+from fracid_ros.core.statistics import noise_autoregression
 from fracid_ros.core.statistics import noise_floor
+from fracid_ros.core.statistics import NOISE_FREE
 from fracid_ros.core.statistics import output_statistics
 
 __all__ = ['Bounds', 'ELEMENTS', 'IdentificationOptions', 'IdentificationResult', 'OutputFit', 'identify']
@@ -73,6 +75,7 @@ ELEMENTS = ('g11', 'g12', 'g21', 'g22')
 STRUCTURES = ('fo1', 'fo2', 'auto', 'foptd')
 CRITERIA = ('iste', 'ise', 'itse')
 TRANSIENTS = ('auto', 'on', 'off')
+NOISE_MODELS = ('auto', 'off')
 
 # Thresholds of the verdict and of the notes.
 INPUT_CORRELATION_LIMIT = 0.9       # |corr(u1, u2)| over the window: a note above it
@@ -89,6 +92,10 @@ PRECISION_TARGET = 5e-4             # of the window's RMS signal: the evaluation
 MAX_REFINEMENT = 4                  # times finer than the samples, at most, to get there
 MAX_GRID = 1 << 16                  # grid steps per segment, at most
 AGREEMENT_MARGIN = 0.25             # the record fit may leave this much more of the window's cost (12 % RMS)
+NOISE_MODEL_ORDER = 4               # autoregressive noise model's order, at most
+COLOURED_GAIN = 1.2                 # residual variance over the noise model's innovation variance: coloured above
+NOISE_MODEL_PASSES = 3              # noise model estimated and the fit refitted through it, at most
+NOISE_MODEL_MARGIN = 0.10           # the refit's output-error cost over the output-error fit's: 1 + this, at most
 
 
 @dataclass(frozen=True)
@@ -131,6 +138,12 @@ class IdentificationOptions:
         Evaluation sub-blocks per block; None: enough that a sub-block is no wider than a sample.
     seed : int
         Seed of the Sobol scrambling (the result is deterministic for a given seed).
+    noise_model : {'auto', 'off'}
+        ``auto``: where the record has measurable noise and the chosen fit's residuals are
+        coloured, refit each output by prediction error through an autoregressive noise model
+        estimated from them (a Box-Jenkins model, :meth:`OutputProblem.whitened`), and keep that
+        fit where it explains the record in output error within the spread the noise allows;
+        ``off``: output error (white noise) only.
     restarts : int
         Independent searches (other scramblings) for an output whose fit, after basin hopping,
         still leaves more of the relay window unexplained than the noise; a restart is kept when
@@ -155,8 +168,11 @@ class IdentificationOptions:
     oversample: int | None = None
     seed: int = 0
     restarts: int = 0
+    noise_model: str = 'auto'
 
     def __post_init__(self) -> None:
+        if self.noise_model not in NOISE_MODELS:
+            raise ValueError(f'noise_model must be one of {", ".join(NOISE_MODELS)}; got {self.noise_model!r}')
         if self.structure not in STRUCTURES:
             raise ValueError(f'structure must be one of {", ".join(STRUCTURES)}; got {self.structure!r}')
         if self.criterion not in CRITERIA:
@@ -570,6 +586,81 @@ def _restarted(candidate: _Candidate, i: int, options: IdentificationOptions,
     return best, ran
 
 
+def _whitened(candidate: _Candidate, i: int, options: IdentificationOptions, noise_rms: float) -> tuple:
+    r"""
+    The chosen fit of output i refitted by prediction error through a noise model, or as it is;
+    and what was done (``strategy['noise_model']``).
+
+    Output error is maximum likelihood for white measurement noise; with coloured noise in the
+    loops it is neither efficient nor, in closed loop, consistent (the inputs carry the past
+    noise, which the present noise is correlated with).  The noise model is an autoregression
+    of the fit's own residuals on the sample rows (:func:`noise_autoregression`, BIC), the output
+    refitted from the fit's solution through its inverse (:meth:`OutputProblem.whitened`), and
+    both repeated while the residuals stay coloured, up to :data:`NOISE_MODEL_PASSES` times.
+
+    The refit is kept where it explains the record in output error about as well as the
+    output-error fit: by at most :math:`\chi^2_{p, 0.999}` times the noise's peak spectral
+    density more cost (the output-error cost rises from its minimum by a quadratic form of the
+    estimate's error, whose mean is at most p times that density), and never by more than
+    :data:`NOISE_MODEL_MARGIN` of it (a systematic residual, whose autoregression has a root
+    near 1, would allow almost anything; measured: coloured noise in the loops raised it by
+    0.07-4 %, a first order with delay fitted to the fractional G2 by 9 and 47 %).  A residual that is not noise (a structure that does not
+    hold, a nonlinear plant) fails that test and keeps the output-error fit.  A record without measurable noise is left as it is.
+    """
+    stats = candidate.stats
+    info: dict = {'order': 0, 'used': False}
+    if options.noise_model == 'off':
+        info['why'] = 'off'
+        return candidate, info
+    if noise_rms < NOISE_FREE * stats['relay_signal_rms'] or stats['fit_percent'] >= EXACT_FIT_PERCENT:
+        info['why'] = 'the record has no measurable noise'
+        return candidate, info
+
+    def raw_cost(c: _Candidate) -> float:
+        w = c.problem.weights
+        return float(np.sum((w * (c.problem.target - c.stats['yhat'])) ** 2))
+
+    def autoregression(c: _Candidate) -> dict:
+        resid = c.problem.target - c.stats['yhat']
+        used = c.problem.weights > 0
+        return noise_autoregression([resid[rows[used[rows]]] for rows in c.problem.ordered_rows()],
+                                    NOISE_MODEL_ORDER)
+
+    ar = autoregression(candidate)
+    first = ar
+    best = candidate
+    for _ in range(NOISE_MODEL_PASSES):
+        if ar['order'] == 0 or ar['residual_variance'] < COLOURED_GAIN * ar['variance']:
+            break
+        problem = candidate.problem.whitened(ar['coefficients'])
+        x, cost, converged = batched_levenberg_marquardt(problem, best.fit['x'][None], iterations=FINE_ITERATIONS,
+                                                         tolerance=1e-8)
+        problem.evaluations += best.problem.evaluations
+        fit = dict(candidate.fit, x=x[0], cost=float(cost[0]), converged=bool(converged[0]))
+        best = replace(candidate, problem=problem, fit=fit,
+                       stats=output_statistics(problem, x[0], i, candidate.data.relay_rows))
+        info.update(order=int(ar['order']), coefficients=[float(a) for a in ar['coefficients']])
+        ar = autoregression(best)
+    if best is candidate:
+        info['why'] = (f'the residuals are white enough (their variance '
+                       f'{first["residual_variance"] / max(first["variance"], 1e-300):.3g} times the best '
+                       f'autoregression\'s innovations, at most {COLOURED_GAIN:g})')
+        return candidate, info
+    p = 2 + sum(path.size for path in candidate.problem.paths)
+    allowed = min(raw_cost(candidate) + chi2.ppf(AGREEMENT_PROBABILITY, p) * first['peak'],
+                  (1.0 + NOISE_MODEL_MARGIN) * raw_cost(candidate))
+    info['output_error_cost_ratio'] = raw_cost(best) / max(raw_cost(candidate), 1e-300)
+    info['allowed_ratio'] = float(allowed / max(raw_cost(candidate), 1e-300))
+    if raw_cost(best) > allowed:
+        info['why'] = (f'the fit through the noise model explains the record {info["output_error_cost_ratio"]:.3g} '
+                       f'times worse in output error (allowed {info["allowed_ratio"]:.3g}): the residuals are not '
+                       f'only noise; the output-error fit is kept')
+        return candidate, info
+    info['used'] = True
+    info['why'] = (f'coloured residuals (AR({info["order"]})): fitted by prediction error through that noise model')
+    return best, info
+
+
 def _band(candidate: _Candidate, j: int, block_width: float):
     """Element j of the candidate's output: its model, parameter covariance and 95 % band."""
     stats = candidate.stats
@@ -654,6 +745,7 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
         chosen, strategy, choice_notes = _choose(fitted, i, options, tau_box, delay_box)
         chosen = _hopped(chosen, i, options, floor[i])
         chosen, strategy['restarts'] = _restarted(chosen, i, options, floor[i])
+        chosen, strategy['noise_model'] = _whitened(chosen, i, options, floor[i])
         strategy['hopped'] = bool(chosen.fit.get('hopped', False))
         strategies[label] = strategy
         notes.extend(choice_notes)

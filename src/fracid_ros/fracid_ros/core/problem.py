@@ -294,9 +294,11 @@ class OutputProblem:
     """
 
     def __init__(self, rows: SampleRows, inputs_fine, h_fine, paths, static=None, levels=None,
-                 steps=None) -> None:
+                 steps=None, whitening=None) -> None:
         # static: optional (du (r, 2), dy (r,), weights (r,), segment (r,)): r more rows, one per
         # steady state, whose unit-gain responses are du (G(0) of a unit-gain path is 1)
+        # whitening: optional AR coefficients (a_1, ..., a_p) of the noise on the sample rows
+        # (the criterion's prediction errors, :meth:`whiten`); None: white noise (output error)
         segments, _, grid = inputs_fine.shape
         self.rows = rows
         self._i0, self._i1, self._frac, inside = rows.gather(h_fine, grid)
@@ -330,14 +332,45 @@ class OutputProblem:
         self.blocks = len(rows)
         self.evaluations = 0
         self._input_spectra = {}                           # path -> spectrum of its inputs
+        self.whitening = None if whitening is None else np.asarray(whitening, dtype=float)
+        # the sample rows of each segment in time order: the noise filter runs along them
+        self._ordered = [np.flatnonzero(rows.segment == g)[np.argsort(rows.time[rows.segment == g], kind='stable')]
+                         for g in range(segments)]
+        self._used = self.weights > 0
         self._level_rows = []
         for g in range(segments):
             members = np.flatnonzero(groups == g)
-            d = self.weights[members]
+            d = self._filter((groups == g) * self.weights)[members]
             norm = float(d @ d)
             if norm > 0:
                 self._level_rows.append((members, d, norm))
-        self.wy = self.project(self.weights * self.target)
+        self.wy = self.project(self._filter(self.weights * self.target))
+
+    def _filter(self, a: np.ndarray) -> np.ndarray:
+        r"""
+        The noise model's inverse on weighted vectors ``a`` (..., rows [+ static rows]).
+
+        With the noise of the sample rows an autoregression :math:`A(q) v_k = e_k`,
+        :math:`A(q) = 1 - a_1 q^{-1} - \dots - a_p q^{-p}`, the prediction errors of the output
+        are :math:`A(q) (y_k - \hat y_k)`: the prediction-error criterion of a Box-Jenkins model
+        with the fitted transfer functions and the noise model :math:`1 / A(q)` (Ljung 1999,
+        sec. 7.2), consistent in closed loop where output error is not (the loops feed coloured
+        noise back into the inputs).  Each segment is filtered along its own rows (their first p
+        rows with the lags they have).  A static row is the mean of n samples, weighted
+        :math:`\sqrt n` for white noise; the mean of an autoregression has the long-run variance
+        :math:`\sigma_e^2 / A(1)^2` over n, so its weight is multiplied by :math:`|A(1)|`, as a
+        constant's is through the filter.
+        """
+        if self.whitening is None:
+            return a
+        out = a.copy()
+        for order in self._ordered:
+            for lag, coef in enumerate(self.whitening, start=1):
+                if len(order) > lag:
+                    out[..., order[lag:]] -= coef * a[..., order[:-lag]]
+        out[..., len(self.rows):] *= abs(1.0 - float(np.sum(self.whitening)))
+        out[..., :len(self._used)] *= self._used
+        return out
 
     def project(self, a: np.ndarray) -> np.ndarray:
         """Remove the weighted level columns from weighted vectors ``a`` (..., rows), in place."""
@@ -504,7 +537,16 @@ class OutputProblem:
     def weighted(self, r: np.ndarray) -> np.ndarray:
         """Weighted responses with the levels projected out: the regressors of the gains."""
         with np.errstate(over='ignore', invalid='ignore'):
-            return self.project(self.weights * r)
+            return self.project(self._filter(self.weights * r))
+
+    def ordered_rows(self) -> list:
+        """The sample rows of each segment in time order (index arrays), the noise filter's order."""
+        return self._ordered
+
+    def whitened(self, coefficients) -> 'OutputProblem':
+        """The same problem with the noise of its sample rows an autoregression (:meth:`_filter`); None: white."""
+        return OutputProblem(self.rows, self.inputs, self.h, self.paths, self.static, self.levels, self.steps,
+                             coefficients)
 
     def gains(self, r1: np.ndarray, r2: np.ndarray) -> np.ndarray:
         """Weighted least-squares gains for batches of response pairs, shape (p, 2)."""
@@ -600,12 +642,14 @@ class OutputProblem:
         boost = math.sqrt(max(total - part_energy, part_energy) / part_energy)
         weight = np.where(mask, self.rows.weight * boost, self.rows.weight)
         rows_up = SampleRows(self.rows.segment, self.rows.time, self.rows.value, weight)
-        return OutputProblem(rows_up, self.inputs, self.h, self.paths, self.static, self.levels, self.steps)
+        return OutputProblem(rows_up, self.inputs, self.h, self.paths, self.static, self.levels, self.steps,
+                             self.whitening)
 
     def refined(self, factor: int) -> 'OutputProblem':
         """The same problem on a grid ``factor`` times finer: the held inputs repeated, the same rows."""
         inputs = np.repeat(self.inputs, factor, axis=-1)
-        return OutputProblem(self.rows, inputs, self.h / factor, self.paths, self.static, self.levels, self.steps)
+        return OutputProblem(self.rows, inputs, self.h / factor, self.paths, self.static, self.levels, self.steps,
+                             self.whitening)
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n1 = self.paths[0].size

@@ -118,6 +118,44 @@ def noise_floor(record_y: np.ndarray) -> np.ndarray:
     return np.median(np.abs(d2), axis=0) / (0.6745 * math.sqrt(6.0))
 
 
+def noise_autoregression(residuals: list, max_order: int) -> dict:
+    r"""
+    An autoregression :math:`A(q) v_k = e_k` of the residuals, chosen by BIC up to ``max_order``.
+
+    ``residuals`` is a list of 1-D residual sequences (one per segment, in time order), each
+    taken about its mean; the lags never cross from one to the next.  Least squares on the lagged rows of all of them;
+    an order whose :math:`A` has a root on or outside the unit circle is skipped.  Returns
+    ``order`` (0: white), ``coefficients`` :math:`(a_1, \dots, a_p)`, ``variance`` (of
+    :math:`e`), ``residual_variance`` (of :math:`v`) and ``peak`` (the largest spectral density
+    :math:`\sigma_e^2 / |A(e^{j\omega})|^2`, the noise power per row at its strongest frequency).
+    """
+    # each about its own mean (a segment's level is free in the fit)
+    parts = [np.asarray(r, dtype=float) - np.mean(r) for r in residuals if len(r) > max_order + 1]
+    n_total = sum(len(r) - max_order for r in parts)
+    best = {'order': 0, 'coefficients': np.zeros(0)}
+    if not parts or n_total < 10 * (max_order + 1):
+        return {**best, 'variance': 0.0, 'residual_variance': 0.0, 'peak': 0.0}
+    target = np.concatenate([r[max_order:] for r in parts])
+    lagged = np.column_stack([np.concatenate([r[max_order - lag:len(r) - lag] for r in parts])
+                              for lag in range(1, max_order + 1)])
+    v0 = float(target @ target / len(target))
+    best.update(variance=v0, bic=len(target) * math.log(max(v0, 1e-300)))
+    for order in range(1, max_order + 1):
+        a, *_ = np.linalg.lstsq(lagged[:, :order], target, rcond=None)
+        e = target - lagged[:, :order] @ a
+        var = float(e @ e / len(target))
+        if np.any(np.abs(np.roots(np.concatenate([[1.0], -a]))) >= 1.0):
+            continue
+        bic = len(target) * math.log(max(var, 1e-300)) + order * math.log(len(target))
+        if bic < best['bic']:
+            best = {'order': order, 'coefficients': a, 'variance': var, 'bic': bic}
+    w = np.linspace(0.0, math.pi, 512)
+    a_w = 1.0 - np.exp(-1j * np.outer(w, np.arange(1, best['order'] + 1))) @ best['coefficients']
+    peak = float(best['variance'] / np.min(np.abs(a_w) ** 2)) if best['order'] else best['variance']
+    return {'order': best['order'], 'coefficients': best['coefficients'], 'variance': best['variance'],
+            'residual_variance': v0, 'peak': peak}
+
+
 def _two_sided_jacobian(fun, x: np.ndarray, steps: np.ndarray, lower, upper) -> np.ndarray:
     """
     Central differences evaluated as one batch; one-sided where a side leaves the box or the
@@ -172,11 +210,14 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
 
     jac_theta = _two_sided_jacobian(yhat_batch, x, steps, problem.lower(), problem.upper())
     jac = np.column_stack([r1, jac_theta[:, :n1], cols1[1:].T, r2, jac_theta[:, n1:], cols2[1:].T])
-    a = problem.project((w[:, None] * jac).T.copy()).T[mask]
-    rho = problem.project(w * resid_all)[mask]
+    # the criterion's rows: weighted, through the noise model's inverse if it has one, levels out
+    a = problem.weighted(jac.T.copy()).T[mask]
+    rho_all = problem.weighted(resid_all)
+    rho = rho_all[mask]
     relay_mask = mask[relay_rows]
     relay_resid = resid_all[relay_rows][relay_mask]
-    lags, n_eff = bandwidth(relay_resid)
+    # the long-run covariance spans the correlation left in the criterion's residuals
+    lags, n_eff = bandwidth(relay_resid if problem.whitening is None else rho_all[relay_rows][relay_mask])
     y_relay = problem.target[relay_rows][relay_mask]
     rms_relay = float(np.sqrt(np.mean((y_relay - y_relay.mean()) ** 2))) if y_relay.size else 0.0
     scale = np.maximum(np.linalg.norm(a, axis=0), 1e-300)
