@@ -307,6 +307,38 @@ def test_the_dataset_keeps_the_pre_window_and_skips_bad_messages_the_bag_keeps_t
     np.testing.assert_array_equal(record.as_array(), data)
 
 
+def test_the_end_of_an_experiment_taken_before_the_states_published_earlier_waits_for_them(
+        ros_context, namespace, spin, wait, tmp_path):
+    # A process short of CPU takes its readers' queues in turn: here the 'done' status (published
+    # after sample 59) is taken while samples 44-59 still wait in the state and command queues,
+    # which the executor then takes one every 20 ms, over 0.3 s, longer than reorder_delay.
+    # Released first, the status ended the recording with 4 of its 16 samples.
+    recorder, rig, probe = rig_graph(ros_context, namespace, tmp_path, reorder_delay=0.05)
+
+    def feed(topic, msg, published):
+        recorder._on_message(topic, serialize_message(msg), {
+            'source_timestamp': published, 'received_timestamp': time.time_ns()})
+
+    with spin(ros_context, [recorder, rig, probe]):
+        base = time.time_ns()
+        feed('experiment_status', rig.status_msg('idle'), base - 1000)
+
+        def sample(k):
+            feed('state', rig.state_msg(k), base + k * 1_000_000)
+            feed('command', rig.command_msg(k), base + k * 1_000_000 + 300_000)
+        for k in range(44):
+            sample(k)
+            if k == 40:
+                feed('experiment_status', rig.status_msg('running', t0=10.0), base + k * 1_000_000 + 500_000)
+        feed('experiment_status', rig.status_msg('done', t0=10.0), base + 60 * 1_000_000)
+        for k in range(44, 60):
+            time.sleep(0.02)
+            sample(k)
+        assert wait(lambda: probe.datasets, 10.0), recorder.bag_counts
+    data = dataset_array(probe.datasets[0])
+    np.testing.assert_array_equal(data, rig.expected(range(32, 56), 10.0))
+
+
 @pytest.mark.parametrize('clock', ['publish', 'receive'])
 def test_a_command_received_before_its_state_is_paired_by_publish_time(
         ros_context, namespace, spin, wait, tmp_path, clock):

@@ -16,7 +16,9 @@ Interface (all names relative, so the node runs under a namespace):
   executor serves the three subscriptions in turn, so each message waits ``reorder_delay``
   seconds and the messages are then handled in publish-time order, ties by receive time
   (``pairing_clock: publish``; :mod:`fracid_ros.bag_io` says what that assumes across hosts), or
-  in receive order (``pairing_clock: receive``).
+  in receive order (``pairing_clock: receive``).  An ``experiment_status`` waits also until a
+  state or command published after it is taken, or none has been for ``reorder_delay`` (at
+  least 0.5 s): the end of an experiment never overtakes the samples before it.
 * publishes ``dataset`` (std_msgs/Float64MultiArray, reliable, transient local, depth 1): a
   6 x N row-major array, ``layout.dim[0]`` = (``signal``, 6), ``layout.dim[1]`` = (``sample``, N),
   rows t, u1, u2, y1, y2, relay (0 before t0, 1 from t0), the pre-t0 samples included.
@@ -171,6 +173,11 @@ def _check(values):
         raise ValueError(f'pairing_clock must be publish or receive; got {clock!r}')
 
 
+#: A status waits at least this long (ns) after the last state or command taken for those published
+#: before it (or one published after it): its effect (the end of a recording) is not urgent.
+_STATUS_QUIET_NS = 500_000_000
+
+
 class _Event(NamedTuple):
     """One received message; events sort by ``key``, which is unique."""
 
@@ -225,6 +232,8 @@ class RecorderNode(Node):
         self._bag_root = Path(self._values['bag_directory']).resolve()
         self._seq = itertools.count()
         self._incoming = []           # heap of events waiting for reorder_delay to pass
+        self._data_key = (0, 0, 0)    # the latest pairing key of a state or command taken
+        self._data_taken_ns = 0       # when the node last took a state or command
         self._last_released = (0, 0, 0)
         self._buffer = deque()        # _Event before t0, sorted by key
         self._buffer_states = 0       # valid states in the buffer
@@ -372,6 +381,9 @@ class RecorderNode(Node):
             event = _Event(key + (next(self._seq),), topic, value, raw, log_ns, publish_ns,
                            taken_ns)
             heapq.heappush(self._incoming, event)
+            if topic != bag_io.STATUS:
+                self._data_key = max(self._data_key, event.key)
+                self._data_taken_ns = taken_ns
             self._release()
 
     def _on_release_timer(self):
@@ -390,6 +402,14 @@ class RecorderNode(Node):
         incoming = self._incoming
         while incoming and (everything or incoming[0].taken_ns <= limit
                             or incoming[0].taken_ns > now + 1_000_000_000):  # the clock went back
+            if (not everything and incoming[0].topic == bag_io.STATUS and incoming[0].key > self._data_key
+                    and self._data_taken_ns > now - max(int(self._values['reorder_delay'] * 1e9), _STATUS_QUIET_NS)):
+                # A status (the end of an experiment above all) waits for the states published
+                # before it: until one published after it is taken, or none has been taken for
+                # reorder_delay and at least _STATUS_QUIET_NS.  A process short of CPU takes the
+                # topics' queues in turn, and a 'done' released first ended a replayed recording
+                # with 53 of 512 samples.
+                break
             event = heapq.heappop(incoming)
             if event.key < self._last_released and event.topic == bag_io.STATUS:
                 # experiment_status is latched: a publisher that joins (a restarted relay_pid)

@@ -604,8 +604,9 @@ def _whitened(candidate: _Candidate, i: int, options: IdentificationOptions, noi
     estimate's error, whose mean is at most p times that density), and never by more than
     :data:`NOISE_MODEL_MARGIN` of it (a systematic residual, whose autoregression has a root
     near 1, would allow almost anything; measured: coloured noise in the loops raised it by
-    0.07-4 %, a first order with delay fitted to the fractional G2 by 9 and 47 %).  A residual that is not noise (a structure that does not
-    hold, a nonlinear plant) fails that test and keeps the output-error fit.  A record without measurable noise is left as it is.
+    0.07-4 %, a first order with delay fitted to the fractional G2 by 9 and 47 %).  A residual
+    that is not noise (a structure that does not hold, a nonlinear plant) fails that test and
+    keeps the output-error fit.  A record without measurable noise is left as it is.
     """
     stats = candidate.stats
     info: dict = {'order': 0, 'used': False}
