@@ -470,6 +470,11 @@ def main(argv: list[str] | None = None) -> int:
                 proc.kill()
                 proc.wait()
         executor.shutdown()
+        # The spinning thread leaves its wait once the executor is shut down, and is joined
+        # before the node and the context go: the demo aborted at exit (std::terminate, after
+        # its models were printed) in two of three runs on a machine short of CPU, most likely
+        # with this daemon thread still inside rcl.
+        spinner.join(timeout=5.0)
         watcher.node.destroy_node()
         rclpy.try_shutdown(context=context)
         logs.cleanup()
