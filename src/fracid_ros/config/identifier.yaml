@@ -19,4 +19,5 @@
     local_starts: 8        # candidate pairs refined by local least squares
     seed: 0                # seed of the global search
     restarts: 0            # independent searches again for an output left unexplained (each about one search)
+    noise_model: auto      # auto: refit through an AR model of coloured residuals where that explains as well; off
     fit_process: true      # each fit in a child process (its own interpreter and core); false: in the worker thread

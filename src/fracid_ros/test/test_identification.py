@@ -129,6 +129,7 @@ def test_a_window_too_short_is_refused(relay_record):
     (dict(transient='maybe'), 'transient must be one of'),
     (dict(restarts=-1), 'restarts must be an integer >= 0; got -1'),
     (dict(restarts=True), 'restarts must be an integer'),
+    (dict(noise_model='arx'), "noise_model must be one of auto, off; got 'arx'"),
 ])
 def test_invalid_options_name_the_value(kwargs, match):
     with pytest.raises(ValueError, match=match):
