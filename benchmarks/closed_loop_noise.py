@@ -5,9 +5,11 @@ Identification with the measurement noise inside the loops, as on a rig.
 of it.  Here the noise is on the outputs the controller measures (relay_pid's PIDs and relays
 act on it, and the recorded inputs carry it back), at the same SNR definition: the noise
 variance is var(y_dev) / 10^(SNR/10) of the noise-free run over the relay window.  Core
-defaults, seeds 0..N-1.
+defaults, seeds 0..N-1.  ``--colour a`` makes the noise a first-order autoregression of
+coefficient a (same variance); ``--noise-model`` sets the identification's option.
 
     python benchmarks/closed_loop_noise.py [--seeds 5] [--snr 20] [--variant preset|common] [--json OUT]
+    python benchmarks/closed_loop_noise.py --plants G1 --seeds 3 --colour 0.9 --noise-model off   # then auto
 """
 
 from __future__ import annotations
@@ -46,6 +48,18 @@ def run(plant: str, noise=None, variant: str = 'preset') -> Record:
     return Record.from_dataset_array(rec.as_array())
 
 
+def coloured_noise(std, a: float, seed: int):
+    """First-order autoregressive measurement noise of standard deviation ``std`` per output."""
+    rng = np.random.default_rng(seed)
+    state = np.zeros(2)
+
+    def noise(t, y):
+        nonlocal state
+        state = a * state + np.sqrt(1.0 - a * a) * rng.standard_normal(2)
+        return np.asarray(y, dtype=float) + std * state
+    return noise
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     parser.add_argument('--plants', default='G1,G2')
@@ -53,9 +67,16 @@ def main() -> int:
     parser.add_argument('--snr', type=float, default=20.0)
     parser.add_argument('--variant', choices=sorted(VARIANTS), default='preset',
                         help='preset: the shipped experiment; common: one common setpoint step, equal relays (0.1)')
+    parser.add_argument('--colour', type=float, default=0.0,
+                        help='AR(1) coefficient of the noise, 0 <= a < 1 (default 0: white)')
+    parser.add_argument('--noise-model', choices=('auto', 'off'), help="the identification's noise_model option")
     parser.add_argument('--json', type=Path)
     args = parser.parse_args()
-    out = {'date': time.strftime('%Y-%m-%d'), 'snr_db': args.snr, 'variant': args.variant, 'plants': {}}
+    if not 0.0 <= args.colour < 1.0:
+        parser.error(f'--colour must be in [0, 1); got {args.colour}')
+    options = {'noise_model': args.noise_model} if args.noise_model else {}
+    out = {'date': time.strftime('%Y-%m-%d'), 'snr_db': args.snr, 'variant': args.variant, 'colour': args.colour,
+           'noise_model': args.noise_model or 'auto', 'plants': {}}
     for plant in args.plants.split(','):
         preset = get_preset(plant, **VARIANTS[args.variant])
         clean = run(plant, variant=args.variant)
@@ -64,9 +85,10 @@ def main() -> int:
         truth = true_elements(plant)
         runs = []
         for seed in range(args.seeds):
-            record = run(plant, gaussian_noise(std, seed), args.variant)
+            noise = coloured_noise(std, args.colour, seed) if args.colour > 0 else gaussian_noise(std, seed)
+            record = run(plant, noise, args.variant)
             began = time.perf_counter()
-            result = identify(record)
+            result = identify(record, **options)
             runs.append({'seed': seed, 'elapsed': time.perf_counter() - began, 'ok': result.ok,
                          'structure': result.structure, 'warnings': list(result.warnings),
                          'e_f': {g: frequency_error(result.models[g], truth[g]) for g in ELEMENTS},

@@ -95,7 +95,6 @@ AGREEMENT_MARGIN = 0.25             # the record fit may leave this much more of
 NOISE_MODEL_ORDER = 4               # autoregressive noise model's order, at most
 COLOURED_GAIN = 1.2                 # residual variance over the noise model's innovation variance: coloured above
 NOISE_MODEL_PASSES = 3              # noise model estimated and the fit refitted through it, at most
-NOISE_MODEL_MARGIN = 0.10           # the refit's output-error cost over the output-error fit's: 1 + this, at most
 
 
 @dataclass(frozen=True)
@@ -602,9 +601,11 @@ def _whitened(candidate: _Candidate, i: int, options: IdentificationOptions, noi
     output-error fit: by at most :math:`\chi^2_{p, 0.999}` times the noise's peak spectral
     density more cost (the output-error cost rises from its minimum by a quadratic form of the
     estimate's error, whose mean is at most p times that density), and never by more than
-    :data:`NOISE_MODEL_MARGIN` of it (a systematic residual, whose autoregression has a root
-    near 1, would allow almost anything; measured: coloured noise in the loops raised it by
-    0.07-4 %, a first order with delay fitted to the fractional G2 by 9 and 47 %).  A residual
+    :data:`AGREEMENT_MARGIN` of it, the margin the record and window fits are held to (a
+    systematic residual, whose autoregression has a root near 1, would allow almost anything;
+    measured: AR(1) noise of 0.5-0.9 in the loops raised it by 0.07-11 %, and the refit that
+    raised it 11 % took Wood-Berry's g11 from 31 to 5 % e_f; a first order with delay fitted to
+    the fractional G2 by 9 and 47 %, the second refused by the chi-square bound).  A residual
     that is not noise (a structure that does not hold, a nonlinear plant) fails that test and
     keeps the output-error fit.  A record without measurable noise is left as it is.
     """
@@ -649,7 +650,7 @@ def _whitened(candidate: _Candidate, i: int, options: IdentificationOptions, noi
         return candidate, info
     p = 2 + sum(path.size for path in candidate.problem.paths)
     allowed = min(raw_cost(candidate) + chi2.ppf(AGREEMENT_PROBABILITY, p) * first['peak'],
-                  (1.0 + NOISE_MODEL_MARGIN) * raw_cost(candidate))
+                  (1.0 + AGREEMENT_MARGIN) * raw_cost(candidate))
     info['output_error_cost_ratio'] = raw_cost(best) / max(raw_cost(candidate), 1e-300)
     info['allowed_ratio'] = float(allowed / max(raw_cost(candidate), 1e-300))
     if raw_cost(best) > allowed:
