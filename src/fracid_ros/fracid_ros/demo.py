@@ -39,6 +39,10 @@ from fracid_ros.core.models import FractionalModel
 PLANT_NAMES = ('trms', 'g1', 'g2')
 SETTLE_RETRY = 1.0          # wall s between start_experiment calls refused as "not settled"
 START_HOLD = 1.0            # wall s trms_sim's lockstep waits with the graph connected (lockstep_start_hold)
+#: wall s the demo waits, after an abort, for the recorder's verdict.  In lockstep the controller
+#: can reach safety.max_duration (sim time) while a loaded recorder still works through samples
+#: published long before the abort: a record complete before it is published and identified.
+ABORT_GRACE = 30.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -390,6 +394,7 @@ def main(argv: list[str] | None = None) -> int:
         _say(f'start_experiment at sim t = {watcher.sim_time:.2f} s: {answer.message}')
         last_state = None
         recorded_at = None
+        aborted_at = None
         while watcher.model is None:
             alive_or_raise()
             ident = watcher.last('identification_status')
@@ -402,11 +407,19 @@ def main(argv: list[str] | None = None) -> int:
                 _say(f'sim t = {watcher.sim_time:6.1f} s; experiment {state[0]}, '
                      f'identification {state[1] or "waiting for the dataset"}')
                 last_state, last_report = state, now
-            if recorded_at is None and status and status[1] == 'done':
+            identifying = ident is not None and ident[1] in ('running', 'done')
+            if recorded_at is None and status and (status[1] == 'done' or identifying):
                 recorded_at = now
-            if status and status[1] == 'aborted':
-                raise RuntimeError(f"the experiment was aborted: {status[2].get('reason', '')}")
-            if (args.mode == 'lockstep' and status and status[1] == 'done'
+            if status and status[1] == 'aborted' and not identifying:
+                if aborted_at is None:
+                    aborted_at = now
+                    _say(f"the experiment was aborted ({status[2].get('reason', '')}); waiting up "
+                         f'to {ABORT_GRACE:g} s for the recorder: a record complete before the '
+                         'abort is still identified')
+                elif now - aborted_at > ABORT_GRACE:
+                    raise RuntimeError(f"the experiment was aborted: {status[2].get('reason', '')}"
+                                       ', and no dataset reached the identifier')
+            if (args.mode == 'lockstep' and status and (status[1] == 'done' or identifying)
                     and procs['trms_sim'].poll() is None):
                 # The record is in (the recorder stops the experiment once it has it): a lockstep
                 # simulator would only take the CPU from the fit.  The controller goes with it:
