@@ -61,6 +61,7 @@ from fracid_ros.core.solver import double_pole_seeds
 from fracid_ros.core.solver import FINE_ITERATIONS
 from fracid_ros.core.solver import fit_output
 from fracid_ros.core.solver import hop_basins
+from fracid_ros.core.solver import refine
 from fracid_ros.core.statistics import band_frequencies
 from fracid_ros.core.statistics import band_radius
 from fracid_ros.core.statistics import EXACT_FIT_PERCENT
@@ -427,8 +428,7 @@ def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by
         for structure, seed in (('fo1/fo2', np.concatenate([one.fit['x'][:n1_one], two.fit['x'][n1_two:]])),
                                 ('fo2/fo1', np.concatenate([two.fit['x'][:n1_two], one.fit['x'][n1_one:]]))):
             problem = _output_problem(data, i, structure, options, tau_box, delay_box)
-            x, cost, converged = batched_levenberg_marquardt(problem, seed[None], iterations=FINE_ITERATIONS,
-                                                             tolerance=1e-8)
+            x, cost, converged = refine(problem, seed[None], tolerance=1e-8)
             fit = {'x': x[0], 'cost': float(cost[0]), 'converged': bool(converged[0])}
             problem, fit, stats = _refine_until_precise(problem, fit, i, data)
             p = 2 + int(data.levels.sum()) + sum(path.size for path in problem.paths)

@@ -9,7 +9,8 @@ on G1), so each output is fitted by:
 2. batched Levenberg-Marquardt from the best distinct pairs (and any seeds) on a coarse grid;
 3. each path re-screened against the other's refined response (the weak cross path into an
    output is found there);
-4. refinement at full resolution from the best coarse solutions and, unchanged, the seeds;
+4. refinement at full resolution from the best coarse solutions and, unchanged, the seeds
+   (on a long record, first on grids a few times coarser: :func:`refine`);
 5. where the coarse grid misleads (it sees more misfit at the solution than the full grid),
    1-4 again on a finer one; where a fit of the whole record has a relay window that its
    transient swamps, 1-4 also with the window weighted up, as a seed;
@@ -97,7 +98,8 @@ def _solve_batch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def batched_levenberg_marquardt(problem: OutputProblem, starts: np.ndarray, iterations: int,
-                                 tolerance: float = 1e-10, keep: int | None = None) -> tuple:
+                                 tolerance: float = 1e-10, keep: int | None = None,
+                                 stall: int | None = None) -> tuple:
     """
     Run projected Levenberg-Marquardt from many starts at once.
 
@@ -108,7 +110,9 @@ def batched_levenberg_marquardt(problem: OutputProblem, starts: np.ndarray, iter
     by more than ``tolerance`` of its range, when the residual is at rounding level, or when no
     damping gives a descent (a local minimum, possibly on the box).  Starts far worse than the
     best are dropped after a few iterations, and with ``keep`` only that many of the best go on
-    after ten: only the best one is used.
+    after ten: only the best one is used.  A start whose cost falls by less than
+    :data:`STALL_GAIN` per :data:`STALL_ITERATIONS` iterations (checked every ``stall``
+    iterations, from ``2 stall`` on; default :data:`STALL_ITERATIONS`) has stalled.
 
     Returns
     -------
@@ -129,16 +133,18 @@ def batched_levenberg_marquardt(problem: OutputProblem, starts: np.ndarray, iter
     floor = 1e-13 * 0.5 * float(problem.wy @ problem.wy)
     span = upper - lower
     window_cost = cost.copy()
+    stall = stall or STALL_ITERATIONS
+    stall_gain = STALL_GAIN * stall / STALL_ITERATIONS      # the same rate of decrease per iteration
     for it in range(iterations):
         done = active & (cost <= floor)
-        if it >= 2 * STALL_ITERATIONS and it % STALL_ITERATIONS == 0:
+        if it >= 2 * stall and it % stall == 0:
             # A start that creeps down a flat valley by less than STALL_GAIN (relative) per
             # STALL_ITERATIONS iterations is at its minimum to the precision that matters: the
             # iterations left would lower the cost by well under 1 % (measured on the TRMS yaw:
             # 0.2 % over the last 40 of 120) while the parameters slide along the valley, whose
             # width the standard errors report.
-            done |= active & (window_cost - cost <= STALL_GAIN * window_cost)
-        if it % STALL_ITERATIONS == 0:
+            done |= active & (window_cost - cost <= stall_gain * window_cost)
+        if it % stall == 0:
             window_cost = cost.copy()
         converged |= done
         active &= ~done
@@ -167,6 +173,23 @@ def batched_levenberg_marquardt(problem: OutputProblem, starts: np.ndarray, iter
         # nearly flat direction from throwing a start into another basin.
         reach = np.max(np.abs(step) / span, axis=-1, keepdims=True)
         step = step * np.minimum(1.0, STEP_LIMIT / np.maximum(reach, 1e-300))
+        # Stationary to the tolerance: the undamped Gauss-Newton model of the free parameters
+        # cannot lower the cost by a relative ``tolerance`` (its largest decrease is
+        # g' (J'J)^-1 g / 2).  Without this test a start at its minimum spends about 17 more
+        # rejected trials, each a full evaluation, until the damping passes 1e8.
+        free = ~blocked if blocked.any() else np.ones_like(step, bool)
+        gn_matrix = (jtj * free[:, :, None] * free[:, None, :]
+                     + np.eye(n) * (~free[:, :, None] + 1e-12 * diag[:, :, None]))
+        gradient = jtr[:, :, 0] * free
+        predicted = 0.5 * np.einsum('si,si->s', gradient, _solve_batch(gn_matrix, gradient))
+        stationary = predicted <= GN_TOLERANCE_SHARE * tolerance * cost[idx]
+        if stationary.any():
+            active[idx[stationary]] = False
+            converged[idx[stationary]] = True
+            keep_going = ~stationary
+            idx, xa, step = idx[keep_going], xa[keep_going], step[keep_going]
+            if idx.size == 0:
+                break
         trial = problem.feasible(xa - step)
         rt, jt = _residuals_and_jacobian(problem, trial)
         ct = 0.5 * np.sum(rt * rt, -1)
@@ -187,7 +210,7 @@ def batched_levenberg_marquardt(problem: OutputProblem, starts: np.ndarray, iter
     # At the iteration limit, a start still creeping by under ten times STALL_GAIN per
     # STALL_ITERATIONS has its minimum to well under 1 % of the cost; one still falling faster
     # has not converged.
-    converged |= active & (window_cost - cost <= 10.0 * STALL_GAIN * window_cost)
+    converged |= active & (window_cost - cost <= 10.0 * stall_gain * window_cost)
     return x, cost, converged
 
 
@@ -211,6 +234,10 @@ HOP_ROUNDS = 3         # rounds at most
 HOP_GAIN = 1e-3        # a round moves on when it lowers the cost by this share
 HOP_GRID = 1024        # sub-blocks of the grid the hopping searches on, at most
 HOP_ITERATIONS = 240   # Levenberg-Marquardt iterations of a hopping start
+HOP_STALL = 10         # stall window (iterations) of a hopping start
+GN_TOLERANCE_SHARE = 1.0   # of the local fit's tolerance: a predicted relative decrease below it is stationary
+REFINE_GRID = 2048     # sub-blocks, at least, of the coarser grids a long record's refinement starts on
+REFINE_STALL = 5       # stall window (iterations) of a refinement seeded from a coarser grid's minimum
 
 
 def fit_output(problem: OutputProblem, options, label: str,
@@ -354,11 +381,47 @@ def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage
     # grid can misplace fast dynamics (G2's g22 has tau = 0.1 s against coarse blocks of 0.125 s).
     finals = [x[k] for k in np.argsort(cost)[:FINE_STARTS]] + list(seeds or [])
     stage('fine refinement', 0.75)
-    x, cost, converged = batched_levenberg_marquardt(problem, np.array(finals), iterations=FINE_ITERATIONS,
-                                                      tolerance=1e-8, keep=2)
+    x, cost, converged = refine(problem, np.array(finals), tolerance=1e-8, keep=2)
     best = int(np.argmin(cost))
     return {'x': x[best], 'cost': float(cost[best]), 'converged': bool(converged[best]),
             'start_costs': np.sort(cost)}
+
+
+def refine(problem: OutputProblem, starts: np.ndarray, tolerance: float = 1e-8,
+           keep: int | None = None) -> tuple:
+    """
+    :func:`batched_levenberg_marquardt` at full resolution, started from its minimum on coarser grids.
+
+    On a long record most iterations are spent creeping along the minimum's valley, each at the
+    full grid's cost.  The grids 2, 4, ... times coarser that keep at least :data:`REFINE_GRID`
+    sub-blocks (averaged inputs and samples, :meth:`OutputProblem.coarsened`) see the same
+    minimum to the square of their block width, so the iterations run there first, from the
+    coarsest to the full grid; with ``keep``, only the ``keep`` best go on from each grid.
+    A record shorter than twice :data:`REFINE_GRID` is refined on its own grid only.
+    Returns ``(x, cost, converged)`` on the full grid.
+
+    Measured on the shipped TRMS experiment (11 396 blocks, whose yaw paths' responses correlate
+    0.998): from grids of 2849 blocks up, the minima found are those of the full grid alone; a
+    first grid of 1425 blocks found a y2 minimum 1.5 % lower in cost with g21's static gain
+    +0.39 against -1.52 (the linearisation: -1.67).  On so flat a valley the first grid chooses
+    the minimum, so it stays fine.
+    """
+    x = np.atleast_2d(starts)
+    factor = 1
+    while problem.m_fine >= 2 * factor * REFINE_GRID:
+        factor *= 2
+    stall = None
+    while factor > 1:
+        grid = problem.coarsened(factor, free_levels=True)
+        x, cost, _ = batched_levenberg_marquardt(grid, x, iterations=FINE_ITERATIONS, tolerance=tolerance,
+                                                 keep=keep, stall=stall)
+        problem.evaluations += grid.evaluations
+        if keep is not None and len(x) > keep:
+            x = x[np.argsort(cost)[:keep]]
+        # From a coarser grid's minimum the valley is the same: creeping along it is seen sooner.
+        factor, stall = factor // 2, REFINE_STALL
+    return batched_levenberg_marquardt(problem, x, iterations=FINE_ITERATIONS, tolerance=tolerance, keep=keep,
+                                       stall=stall)
 
 
 def hop_basins(problem: OutputProblem, fit: dict, seed: int) -> dict:
@@ -387,7 +450,8 @@ def hop_basins(problem: OutputProblem, fit: dict, seed: int) -> dict:
     for _round in range(HOP_ROUNDS):
         offsets = HOP_SCALE * (upper - lower) * rng.uniform(-1.0, 1.0, (HOP_STARTS, x.size))
         starts = np.clip(x + offsets, lower, upper)
-        xs, costs, _ = batched_levenberg_marquardt(grid, starts, iterations=HOP_ITERATIONS, tolerance=1e-8)
+        xs, costs, _ = batched_levenberg_marquardt(grid, starts, iterations=HOP_ITERATIONS, tolerance=1e-8,
+                                                   stall=HOP_STALL)
         best = int(np.argmin(costs))
         if not costs[best] < (1.0 - HOP_GAIN) * grid_cost:
             break
@@ -397,7 +461,7 @@ def hop_basins(problem: OutputProblem, fit: dict, seed: int) -> dict:
     if not hopped:
         return fit
     if grid is not problem:
-        xf, cf, conv = batched_levenberg_marquardt(problem, x[None], iterations=FINE_ITERATIONS, tolerance=1e-8)
+        xf, cf, conv = refine(problem, x[None], tolerance=1e-8)
         x, cost, converged = xf[0], float(cf[0]), bool(conv[0])
     else:
         cost, converged = grid_cost, True

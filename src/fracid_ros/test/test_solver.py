@@ -1,0 +1,92 @@
+"""The local fit's stopping rules and the coarse-to-fine refinement of long records (core.solver)."""
+
+from fracid_ros.core import solver
+from fracid_ros.core.problem import Bounds
+from fracid_ros.core.problem import OutputProblem
+from fracid_ros.core.problem import PathStructure
+from fracid_ros.core.problem import SampleRows
+import numpy as np
+import pytest
+
+TRUE = np.array([[np.log(2.0), 0.8, 0.3], [np.log(5.0), 1.1, 0.7]])   # log tau, order, delay per path
+
+
+def _long_problem(m=8192, h=0.01, noise=0.01, seed=3):
+    """A fractional TITO output on a grid long enough to be refined coarse-to-fine."""
+    path = PathStructure('fo1', Bounds(), None, (0.05, 50.0), (0.0, 2.0))
+    t = h * np.arange(1, m + 1)
+    inputs = np.zeros((1, 2, m))
+    inputs[0, 0] = np.sign(np.sin(2 * np.pi * t / 7.3))              # two relays of other periods
+    inputs[0, 1] = np.sign(np.sin(2 * np.pi * t / 11.9 + 1.0))
+
+    def problem(value):
+        rows = SampleRows(np.zeros(m, int), t, value, np.ones(m))
+        return OutputProblem(rows, inputs, h, [path, path], levels=np.ones(1, bool))
+    shape = problem(np.zeros(m))
+    clean = 2.0 * shape.responses(0, TRUE[:1])[0, :m] - 0.5 * shape.responses(1, TRUE[1:])[0, :m]
+    value = clean + noise * clean.std() * np.random.default_rng(seed).standard_normal(m)
+    return problem(value)
+
+
+@pytest.fixture
+def full_grid_calls(monkeypatch):
+    """Count the evaluations (residuals and Jacobians of a batch) on each grid length."""
+    calls = {}
+    original = solver._residuals_and_jacobian
+
+    def counted(problem, x):
+        calls[problem.m_fine] = calls.get(problem.m_fine, 0) + 1
+        return original(problem, x)
+    monkeypatch.setattr(solver, '_residuals_and_jacobian', counted)
+    return calls
+
+
+def test_a_long_record_is_refined_coarse_to_fine_to_the_full_grid_s_own_minimum(full_grid_calls):
+    problem = _long_problem()
+    start = np.concatenate([TRUE[0] + [1.0, -0.3, 0.2], TRUE[1] + [-1.0, 0.3, -0.3]])[None]
+    x_full, cost_full, conv_full = solver.batched_levenberg_marquardt(
+        problem, start, iterations=solver.FINE_ITERATIONS, tolerance=1e-8)
+    direct = full_grid_calls.pop(problem.m_fine)
+    x, cost, converged = solver.refine(problem, start, tolerance=1e-8)
+    # 8192 blocks: grids of 2048 and 4096 blocks first, then the full one
+    assert sorted(full_grid_calls) == [2048, 4096, 8192]
+    assert converged[0] and conv_full[0]
+    assert cost[0] == pytest.approx(cost_full[0], rel=1e-6)
+    span = problem.upper() - problem.lower()
+    assert np.max(np.abs(x[0] - x_full[0]) / span) < 1e-4
+    # the true parameters, to the noise
+    np.testing.assert_allclose(x[0], TRUE.ravel(), atol=0.01)
+    # the iterations run on the coarser grids: 3 full-grid evaluations here against 11
+    assert full_grid_calls[8192] <= direct / 3
+
+
+def test_a_short_record_is_refined_on_its_own_grid_only(full_grid_calls):
+    problem = _long_problem(m=3000, h=0.02)
+    solver.refine(problem, TRUE.ravel()[None], tolerance=1e-8)
+    assert list(full_grid_calls) == [3000]
+
+
+def test_a_start_at_its_minimum_stops_without_trial_steps(full_grid_calls):
+    # At a minimum the Gauss-Newton model cannot lower the cost: the start stops at once, without
+    # the trial step (a full evaluation) that the other rules need to see it; in a curved valley
+    # they need up to 17, until the damping passes 1e8.
+    problem = _long_problem(m=1024, h=0.05)
+    x, cost, _ = solver.batched_levenberg_marquardt(problem, TRUE.ravel()[None], iterations=240, tolerance=1e-10)
+    full_grid_calls.clear()
+    again, cost_again, converged = solver.batched_levenberg_marquardt(problem, x, iterations=240, tolerance=1e-8)
+    assert converged[0] and cost_again[0] == cost[0]
+    np.testing.assert_array_equal(again, x)
+    assert full_grid_calls == {1024: 1}
+
+
+def test_a_start_creeping_along_a_flat_valley_stalls_after_its_window():
+    # The stall window: a start whose cost falls by less than STALL_GAIN per STALL_ITERATIONS
+    # iterations has stalled; with a window of 5 it is checked from the 10th iteration on.
+    problem = _long_problem(m=1024, h=0.05)
+    start = np.concatenate([TRUE[0] + [1.0, -0.3, 0.2], TRUE[1] + [-1.0, 0.3, -0.3]])[None]
+    _, cost20, _ = solver.batched_levenberg_marquardt(problem, start, iterations=240, tolerance=1e-12)
+    _, cost5, _ = solver.batched_levenberg_marquardt(problem, start, iterations=240, tolerance=1e-12, stall=5)
+    # a shorter window stops no later and, at the same rate of decrease, no more than a
+    # per cent above the default's minimum
+    assert cost5[0] >= cost20[0] * (1 - 1e-12)
+    assert cost5[0] <= cost20[0] * 1.01
