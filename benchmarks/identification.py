@@ -34,6 +34,7 @@ from experiments import PAPER_PRINTED_EF  # noqa: E402
 from experiments import relay_record  # noqa: E402
 from experiments import true_elements  # noqa: E402
 from experiments import with_noise  # noqa: E402
+from fracid_ros.core.errors import IdentificationError  # noqa: E402
 from fracid_ros.core.identification import identify  # noqa: E402
 from fracid_ros.core.metrics import frequency_error  # noqa: E402
 from fracid_ros.core.metrics import static_gain_error  # noqa: E402
@@ -106,7 +107,14 @@ def speed(repeats: int) -> dict:
         record, _ = relay_record(plant)
         for transient in ('off', 'auto'):
             t = time.perf_counter()
-            res = identify(record, samples=1024, structure=structure, transient=transient)
+            try:
+                res = identify(record, samples=1024, structure=structure, transient=transient)
+            except IdentificationError as exc:
+                # G2's window alone (transient off) does not start from a steady state: refused
+                whole.append({'plant': plant, 'structure': structure, 'transient': transient,
+                              'seconds': time.perf_counter() - t, 'refused': str(exc)})
+                print(f'  whole {plant} {structure} transient={transient}: refused ({exc})', file=sys.stderr)
+                continue
             whole.append({'plant': plant, 'structure': structure, 'transient': transient,
                           'M': res.samples, 'seconds': time.perf_counter() - t, 'ok': res.ok})
             print(f'  whole {plant} {structure} transient={transient}: {whole[-1]["seconds"]:.2f} s',
@@ -154,7 +162,8 @@ def markdown(results: dict) -> str:
         lines.append('| plant | structure | transient segment | seconds |')
         lines.append('|---|---|---|---|')
         for r in results['speed']['identification']:
-            lines.append(f'| {r["plant"]} | {r["structure"]} | {r["transient"]} | {r["seconds"]:.2f} |')
+            seconds = f'refused in {r["seconds"]:.2f}' if 'refused' in r else f'{r["seconds"]:.2f}'
+            lines.append(f'| {r["plant"]} | {r["structure"]} | {r["transient"]} | {seconds} |')
     return '\n'.join(lines)
 
 
