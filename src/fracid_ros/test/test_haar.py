@@ -98,6 +98,19 @@ def test_series_inverse_inverts_the_toeplitz_matrix():
         np.testing.assert_allclose(toeplitz_from_row(d[k]) @ toeplitz_from_row(g[k]), np.eye(64), atol=1e-11)
 
 
+def test_the_series_inverse_keeps_its_first_terms_when_its_tail_explodes():
+    # 1 / (1 - 2x) = sum 2^k x^k: by k = 712 the terms pass 1e214 and the last products overflow.
+    # Each Newton step only appends terms, so the first ones stay exact (the full products of
+    # before spread the overflow through the transforms to every term) and the kernel's
+    # divergence test sees the non-finite tail.
+    m = 713
+    d = np.zeros(m)
+    d[0], d[1] = 1.0, -2.0
+    g = series_inverse(d)
+    np.testing.assert_allclose(g[:40], 2.0 ** np.arange(40), rtol=1e-6)
+    assert not np.all(np.isfinite(g))
+
+
 def test_causal_convolution_is_the_toeplitz_product():
     rng = np.random.default_rng(3)
     a, b = rng.standard_normal(16), rng.standard_normal(16)

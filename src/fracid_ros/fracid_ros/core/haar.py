@@ -371,6 +371,11 @@ def series_inverse(d: ArrayLike) -> FloatArray:
 
     Newton's iteration on power series, :math:`g \\leftarrow g (2 - d g) \\bmod x^{2n}`, doubles the
     number of correct terms each step: :math:`O(M \\log M)`.  Leading axes are a batch.
+
+    With :math:`g` right to :math:`n` terms, :math:`e = 1 - d g` starts at :math:`x^n`, so a step
+    only appends :math:`(g\\,e_{[n, 2n)})_{[0, n)}`.  Both products are cyclic convolutions of
+    length :math:`N \\ge 2n`: what wraps around in :math:`d g` lands below :math:`x^n`, which is
+    not used (five transforms of about :math:`2n` points a step instead of six of :math:`3n`).
     """
     d = np.asarray(d, dtype=float)
     m = d.shape[-1]
@@ -380,8 +385,9 @@ def series_inverse(d: ArrayLike) -> FloatArray:
     n = 1
     while n < m:
         n2 = min(2 * n, m)
-        dg = causal_convolve(d[..., :n2], g, n2)
-        dg[..., 0] -= 2.0
-        g = -causal_convolve(g, dg, n2)
+        size = _fft_size(n2)
+        g_hat = spectrum(g, size)
+        dg_high = convolve_spectra(spectrum(d[..., :n2], size), g_hat, size, n2)[..., n:]   # -e on [n, n2)
+        g = np.concatenate([g, -convolve_spectra(g_hat, spectrum(dg_high, size), size, n2 - n)], axis=-1)
         n = n2
     return g
