@@ -9,8 +9,7 @@ on G1), so each output is fitted by:
 2. batched Levenberg-Marquardt from the best distinct pairs (and any seeds) on a coarse grid;
 3. each path re-screened against the other's refined response (the weak cross path into an
    output is found there);
-4. refinement at full resolution from the best coarse solutions and, unchanged, the seeds
-   (on a long record, first on grids a few times coarser: :func:`refine`);
+4. refinement at full resolution from the best coarse solutions and, unchanged, the seeds;
 5. where the coarse grid misleads (it sees more misfit at the solution than the full grid),
    1-4 again on a finer one; where a fit of the whole record has a relay window that its
    transient swamps, 1-4 also with the window weighted up, as a seed;
@@ -381,7 +380,11 @@ def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage
     # grid can misplace fast dynamics (G2's g22 has tau = 0.1 s against coarse blocks of 0.125 s).
     finals = [x[k] for k in np.argsort(cost)[:FINE_STARTS]] + list(seeds or [])
     stage('fine refinement', 0.75)
-    x, cost, converged = refine(problem, np.array(finals), tolerance=1e-8, keep=2)
+    # Not coarse-to-fine (:func:`refine`): from the global phase's starts the first coarser grid
+    # chose the basin, and on the TRMS demo's record it chose a worse one (y2 fit 94.95 against
+    # 95.47 %, g21's static gain +0.38 against -0.86).
+    x, cost, converged = batched_levenberg_marquardt(problem, np.array(finals), iterations=FINE_ITERATIONS,
+                                                      tolerance=1e-8, keep=2)
     best = int(np.argmin(cost))
     return {'x': x[best], 'cost': float(cost[best]), 'converged': bool(converged[best]),
             'start_costs': np.sort(cost)}
@@ -400,11 +403,13 @@ def refine(problem: OutputProblem, starts: np.ndarray, tolerance: float = 1e-8,
     A record shorter than twice :data:`REFINE_GRID` is refined on its own grid only.
     Returns ``(x, cost, converged)`` on the full grid.
 
-    Measured on the shipped TRMS experiment (11 396 blocks, whose yaw paths' responses correlate
-    0.998): from grids of 2849 blocks up, the minima found are those of the full grid alone; a
-    first grid of 1425 blocks found a y2 minimum 1.5 % lower in cost with g21's static gain
-    +0.39 against -1.52 (the linearisation: -1.67).  On so flat a valley the first grid chooses
-    the minimum, so it stays fine.
+    It refines starts that are at a minimum already (a hopping minimum on a coarser grid, the
+    mixed structures' seeds from two fits): from the global phase's several starts the first
+    coarser grid chose which basin they fell into.  Measured on the TRMS (11 396 blocks, whose
+    yaw paths' responses correlate 0.998): from those starts, a first grid of 1425 blocks found
+    a y2 minimum 1.5 % lower in cost with g21's static gain +0.39 against -1.52 on the shipped
+    experiment (the linearisation: -1.67), and one of 2849 blocks a worse one (fit 94.95 against
+    95.47 %, g21 +0.38) on the demo's record.
     """
     x = np.atleast_2d(starts)
     factor = 1
