@@ -29,6 +29,7 @@ from fracid_ros.core.metrics import frequency_error  # noqa: E402
 from fracid_ros.core.metrics import static_gain_error  # noqa: E402
 from fracid_ros.core.record import Record  # noqa: E402
 import numpy as np  # noqa: E402
+from relay_pid.experiment import autoregressive_noise  # noqa: E402
 from relay_pid.experiment import gaussian_noise  # noqa: E402
 from relay_pid.experiment import run_relay_experiment  # noqa: E402
 from relay_pid.presets import get_preset  # noqa: E402
@@ -46,18 +47,6 @@ def run(plant: str, noise=None, variant: str = 'preset') -> Record:
     rec = run_relay_experiment(make_plant(plant.lower(), preset['sample_time']), make_controller(preset),
                                preset['duration'], preset['t0'], noise=noise)
     return Record.from_dataset_array(rec.as_array())
-
-
-def coloured_noise(std, a: float, seed: int):
-    """First-order autoregressive measurement noise of standard deviation ``std`` per output."""
-    rng = np.random.default_rng(seed)
-    state = np.zeros(2)
-
-    def noise(t, y):
-        nonlocal state
-        state = a * state + np.sqrt(1.0 - a * a) * rng.standard_normal(2)
-        return np.asarray(y, dtype=float) + std * state
-    return noise
 
 
 def main() -> int:
@@ -85,7 +74,7 @@ def main() -> int:
         truth = true_elements(plant)
         runs = []
         for seed in range(args.seeds):
-            noise = coloured_noise(std, args.colour, seed) if args.colour > 0 else gaussian_noise(std, seed)
+            noise = autoregressive_noise(std, args.colour, seed) if args.colour > 0 else gaussian_noise(std, seed)
             record = run(plant, noise, args.variant)
             began = time.perf_counter()
             result = identify(record, **options)

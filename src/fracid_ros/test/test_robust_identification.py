@@ -6,6 +6,7 @@ from fracid_ros.core.metrics import phase_crossover
 from fracid_ros.core.record import Record
 import numpy as np
 import pytest
+from relay_pid.experiment import autoregressive_noise
 from relay_pid.experiment import gaussian_noise
 from relay_pid.experiment import run_relay_experiment
 from relay_pid.presets import get_preset
@@ -312,23 +313,11 @@ def test_the_whitened_criterion_is_the_prediction_error_through_the_noise_model(
     assert np.isfinite(expected_wy).all()
 
 
-def _coloured_noise(std, a, seed):
-    """First-order autoregressive measurement noise of standard deviation ``std`` (the loops see it)."""
-    rng = np.random.default_rng(seed)
-    state = np.zeros(2)
-
-    def noise(t, y):
-        nonlocal state
-        state = a * state + np.sqrt(1.0 - a * a) * rng.standard_normal(2)
-        return np.asarray(y, dtype=float) + std * state
-    return noise
-
-
 def test_coloured_noise_in_the_loops_is_fitted_through_an_autoregressive_noise_model(relay_record):
     clean = g1_record()
     win = (clean.t >= clean.t0) & (clean.t < clean.t0 + 128.0)
     std = 0.1 * clean.y[win].std(axis=0)                  # 20 dB over the relay window
-    record = g1_record(noise=_coloured_noise(std, 0.9, 1))
+    record = g1_record(noise=autoregressive_noise(std, 0.9, 1))
     result = identify(record, structure='fo1')
     for label in ('y1', 'y2'):
         model = result.strategy[label]['noise_model']

@@ -40,6 +40,7 @@ __all__ = [
     'step_setpoint',
     'mixed_sinusoid',
     'gaussian_noise',
+    'autoregressive_noise',
 ]
 
 
@@ -319,5 +320,42 @@ def gaussian_noise(std: float | Sequence[float], seed: int | None = None) -> Cal
 
     def noise(t, y):
         return np.asarray(y, dtype=float) + s * rng.standard_normal(2)
+
+    return noise
+
+
+def autoregressive_noise(std: float | Sequence[float], pole: float, seed: int | None = None) -> Callable:
+    r"""First-order autoregressive (coloured) measurement noise for :func:`run_relay_experiment`.
+
+    :math:`n_k = a\,n_{k-1} + \sqrt{1 - a^2}\,e_k` per output, :math:`e_k` white with unit
+    variance, so that :math:`n` has the standard deviation ``std`` whatever the pole :math:`a`.
+
+    Parameters
+    ----------
+    std : float or (float, float)
+        Standard deviation per output (>= 0).
+    pole : float
+        :math:`a`, in (-1, 1); 0 is white noise.
+    seed : int, optional
+        Seed of the NumPy generator (reproducible records).
+
+    Returns
+    -------
+    callable
+        ``noise(t, y) -> y + n``, one step of the recursion per call (per sample).
+    """
+    s = _pair('std', std)
+    if np.any(s < 0):
+        raise ValueError(f'std must be >= 0, got {std!r}')
+    a = float(pole)
+    if not -1.0 < a < 1.0:
+        raise ValueError(f'pole must be inside (-1, 1) for stationary noise, got {pole!r}')
+    rng = np.random.default_rng(seed)
+    state = np.zeros(2)
+
+    def noise(t, y):
+        nonlocal state
+        state = a * state + math.sqrt(1.0 - a * a) * rng.standard_normal(2)
+        return np.asarray(y, dtype=float) + s * state
 
     return noise

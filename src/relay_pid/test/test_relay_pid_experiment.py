@@ -9,7 +9,7 @@ import pytest
 import relay_pid.experiment as experiment
 import relay_pid.presets as presets
 from relay_pid.control import PidController, PidGains, Relay, TitoRelayPid
-from relay_pid.experiment import (ExperimentRecord, gaussian_noise, mixed_sinusoid,
+from relay_pid.experiment import (ExperimentRecord, autoregressive_noise, gaussian_noise, mixed_sinusoid,
                                   run_relay_experiment, step_setpoint)
 from relay_pid.presets import PRESETS, get_preset, make_controller, make_setpoint
 from relay_pid.relay_analysis import oscillation_metrics
@@ -136,6 +136,20 @@ def test_gaussian_noise_is_reproducible_and_scaled():
     assert np.all(xs[:, 1] == 0.0)
     with pytest.raises(ValueError, match='std must be >= 0'):
         gaussian_noise(-1.0)
+
+
+def test_autoregressive_noise_has_its_pole_and_its_standard_deviation():
+    noise = autoregressive_noise((0.1, 0.0), 0.9, seed=3)
+    xs = np.array([noise(0.0, np.zeros(2)) for _ in range(20000)])[:, 0]
+    assert np.std(xs) == pytest.approx(0.1, rel=0.1)
+    # the lag-one autocorrelation of an AR(1) is its pole
+    assert np.corrcoef(xs[1:], xs[:-1])[0, 1] == pytest.approx(0.9, abs=0.02)
+    again = autoregressive_noise((0.1, 0.0), 0.9, seed=3)
+    assert np.array_equal(np.array([again(0.0, np.zeros(2)) for _ in range(5)])[:, 0], xs[:5])
+    with pytest.raises(ValueError, match='pole must be inside'):
+        autoregressive_noise(0.1, 1.0)
+    with pytest.raises(ValueError, match='std must be >= 0'):
+        autoregressive_noise(-0.1, 0.5)
 
 
 # --------------------------------------------------------------------------- #
