@@ -174,14 +174,15 @@ def batched_levenberg_marquardt(problem: OutputProblem, starts: np.ndarray, iter
         step = step * np.minimum(1.0, STEP_LIMIT / np.maximum(reach, 1e-300))
         # Stationary to the tolerance: the undamped Gauss-Newton model of the free parameters
         # cannot lower the cost by a relative ``tolerance`` (its largest decrease is
-        # g' (J'J)^-1 g / 2).  Without this test a start at its minimum spends about 17 more
-        # rejected trials, each a full evaluation, until the damping passes 1e8.
+        # g' (J'J)^-1 g / 2).  Without this test a start at its minimum takes at least one more
+        # trial, each a full evaluation, and in a curved valley up to 17 rejected ones (the
+        # damping from 1e-2 past 1e8 by fours); measured: 3-10 % fewer evaluations on G1 and G2.
         free = ~blocked if blocked.any() else np.ones_like(step, bool)
         gn_matrix = (jtj * free[:, :, None] * free[:, None, :]
                      + np.eye(n) * (~free[:, :, None] + 1e-12 * diag[:, :, None]))
         gradient = jtr[:, :, 0] * free
         predicted = 0.5 * np.einsum('si,si->s', gradient, _solve_batch(gn_matrix, gradient))
-        stationary = predicted <= GN_TOLERANCE_SHARE * tolerance * cost[idx]
+        stationary = predicted <= tolerance * cost[idx]
         if stationary.any():
             active[idx[stationary]] = False
             converged[idx[stationary]] = True
@@ -234,7 +235,6 @@ HOP_GAIN = 1e-3        # a round moves on when it lowers the cost by this share
 HOP_GRID = 1024        # sub-blocks of the grid the hopping searches on, at most
 HOP_ITERATIONS = 240   # Levenberg-Marquardt iterations of a hopping start
 HOP_STALL = 10         # stall window (iterations) of a hopping start
-GN_TOLERANCE_SHARE = 1.0   # of the local fit's tolerance: a predicted relative decrease below it is stationary
 REFINE_GRID = 2048     # sub-blocks, at least, of the coarser grids a long record's refinement starts on
 REFINE_STALL = 5       # stall window (iterations) of a refinement seeded from a coarser grid's minimum
 
@@ -390,8 +390,7 @@ def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage
             'start_costs': np.sort(cost)}
 
 
-def refine(problem: OutputProblem, starts: np.ndarray, tolerance: float = 1e-8,
-           keep: int | None = None) -> tuple:
+def refine(problem: OutputProblem, starts: np.ndarray, tolerance: float = 1e-8) -> tuple:
     """
     :func:`batched_levenberg_marquardt` at full resolution, started from its minimum on coarser grids.
 
@@ -399,7 +398,7 @@ def refine(problem: OutputProblem, starts: np.ndarray, tolerance: float = 1e-8,
     full grid's cost.  The grids 2, 4, ... times coarser that keep at least :data:`REFINE_GRID`
     sub-blocks (averaged inputs and samples, :meth:`OutputProblem.coarsened`) see the same
     minimum to the square of their block width, so the iterations run there first, from the
-    coarsest to the full grid; with ``keep``, only the ``keep`` best go on from each grid.
+    coarsest to the full grid.
     A record shorter than twice :data:`REFINE_GRID` is refined on its own grid only.
     Returns ``(x, cost, converged)`` on the full grid.
 
@@ -418,15 +417,11 @@ def refine(problem: OutputProblem, starts: np.ndarray, tolerance: float = 1e-8,
     stall = None
     while factor > 1:
         grid = problem.coarsened(factor, free_levels=True)
-        x, cost, _ = batched_levenberg_marquardt(grid, x, iterations=FINE_ITERATIONS, tolerance=tolerance,
-                                                 keep=keep, stall=stall)
+        x, _, _ = batched_levenberg_marquardt(grid, x, iterations=FINE_ITERATIONS, tolerance=tolerance, stall=stall)
         problem.evaluations += grid.evaluations
-        if keep is not None and len(x) > keep:
-            x = x[np.argsort(cost)[:keep]]
         # From a coarser grid's minimum the valley is the same: creeping along it is seen sooner.
         factor, stall = factor // 2, REFINE_STALL
-    return batched_levenberg_marquardt(problem, x, iterations=FINE_ITERATIONS, tolerance=tolerance, keep=keep,
-                                       stall=stall)
+    return batched_levenberg_marquardt(problem, x, iterations=FINE_ITERATIONS, tolerance=tolerance, stall=stall)
 
 
 def hop_basins(problem: OutputProblem, fit: dict, seed: int) -> dict:
