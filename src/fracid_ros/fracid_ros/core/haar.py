@@ -373,9 +373,10 @@ def series_inverse(d: ArrayLike) -> FloatArray:
     number of correct terms each step: :math:`O(M \\log M)`.  Leading axes are a batch.
 
     With :math:`g` right to :math:`n` terms, :math:`e = 1 - d g` starts at :math:`x^n`, so a step
-    only appends :math:`(g\\,e_{[n, 2n)})_{[0, n)}`.  Both products are cyclic convolutions of
-    length :math:`N \\ge 2n`: what wraps around in :math:`d g` lands below :math:`x^n`, which is
-    not used (five transforms of about :math:`2n` points a step instead of six of :math:`3n`).
+    to :math:`n_2 = \\min(2n, M)` terms only appends :math:`(g\\,e_{[n, n_2)})_{[0, n_2 - n)}`.  Both
+    products are cyclic convolutions of length :math:`N \\ge n_2`: what wraps around in :math:`d g`
+    lands below :math:`x^n`, which is not used, and the second product does not reach :math:`N`
+    (five transforms of about :math:`2n` points a step instead of six of :math:`3n`).
     """
     d = np.asarray(d, dtype=float)
     m = d.shape[-1]
