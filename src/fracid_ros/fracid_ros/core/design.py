@@ -1,10 +1,12 @@
 r"""
-The joint design of both PIDs on the identified model, and the evaluation of a pair of PIDs.
+The joint design of the n loops' PIDs on the identified model, and the evaluation of a set of PIDs.
 
-Both loops' :math:`(k_p, k_i, k_d)` and setpoint weights :math:`(b, c) \in [0, 1]^2` (the
-derivative filter ratio :math:`N` fixed; b and c only with ``setpoint_weights``) minimise
-:math:`\sum_i \mathrm{IAE}_i / |A_i|` (:math:`A_i` the step sizes) subject to
-:math:`M_{s,i} \le M_{s,\max}`, overshoot and saturation limits, closed-loop stability.  The
+All n loops' :math:`(k_p, k_i, k_d)` (3n gains) and setpoint weights :math:`(b, c) \in [0, 1]^2`
+(the derivative filter ratio :math:`N` fixed; b and c only with ``setpoint_weights``) minimise
+:math:`\sum_i \mathrm{IAE}_i / |A_i|` (:math:`A_i` the step sizes, one step per loop in turn)
+subject to :math:`M_{s,i} \le M_{s,\max}` (each loop with the others closed), overshoot and
+saturation limits, closed-loop stability (the generalised Nyquist criterion on
+:math:`\det(I + \tilde G C)`).  The
 weights enter only the setpoint path :math:`C_r = k_p b + k_i h/(1 - q) + c\,D(q)` of
 :math:`u = C_r r - C_y y`, so Ms (of :math:`C_y`) does not depend on them; seeded
 by the BLT settings of the model (:func:`blt`), searched by a seeded differential evolution in a
@@ -38,8 +40,8 @@ from fracid_ros.core.robustness import Robustness
 from fracid_ros.core.robustness import _characteristic_time
 from fracid_ros.core.robustness import _check_models
 from fracid_ros.core.robustness import _encirclements
+from fracid_ros.core.robustness import _loop_sensitivities
 from fracid_ros.core.robustness import _pid_batch_response
-from fracid_ros.core.robustness import _sensitivities
 from fracid_ros.core.robustness import robustness
 from fracid_ros.core.sampled_plant import SampledPlant
 
@@ -53,8 +55,9 @@ class DesignOptions:
 
     Attributes
     ----------
-    ms_max : float or (float, float)
-        Maximum sensitivity allowed per loop (each with the other closed); > 1.
+    ms_max : float or sequence of float
+        Maximum sensitivity allowed per loop (each with the others closed); > 1; one value for
+        every loop or one per loop.
     overshoot_max : float
         Overshoot allowed on each loop's own step (%).
     saturation_max : float or None
@@ -71,8 +74,8 @@ class DesignOptions:
     steps : StepSequence or None
         The step sequence of the criterion; None: ``amplitudes`` and a segment of eight times the
         slower paired element's characteristic time (delay + 63 % rise time).
-    amplitudes : (float, float)
-        Step sizes by loop when ``steps`` is None.
+    amplitudes : sequence of float, optional
+        Step sizes by loop when ``steps`` is None; default 1 for every loop.
     search_range : float
         The search box: the seed's :math:`|k_p|` and :math:`|k_i|` divided and multiplied by it;
         :math:`T_d = k_d/k_p` from 0 to half the seed's :math:`T_i`.
@@ -93,7 +96,7 @@ class DesignOptions:
     structure: str = 'pid'
     setpoint_weights: bool = False
     steps: StepSequence | None = None
-    amplitudes: tuple = (1.0, 1.0)
+    amplitudes: tuple | None = None
     search_range: float = 20.0
     popsize: int = 12
     maxiter: int = 60
@@ -103,8 +106,11 @@ class DesignOptions:
     reference: str = 'model'
 
     def __post_init__(self) -> None:
-        limits = np.broadcast_to(np.asarray(self.ms_max, dtype=float), (2,)) if np.ndim(self.ms_max) <= 1 else None
-        if limits is None or not np.all(np.isfinite(limits)) or not np.all(limits > 1.0):
+        try:
+            limits = np.atleast_1d(np.asarray(self.ms_max, dtype=float)) if np.ndim(self.ms_max) <= 1 else None
+        except (TypeError, ValueError):
+            limits = None
+        if limits is None or limits.size == 0 or not np.all(np.isfinite(limits)) or not np.all(limits > 1.0):
             raise ValueError(f'ms_max must be > 1 (|S| tends to 1 at high frequency), one value or one per '
                              f'loop; got {self.ms_max!r}')
         if _finite('overshoot_max', self.overshoot_max) < 0:
@@ -122,16 +128,31 @@ class DesignOptions:
 
     @property
     def ms_limits(self) -> tuple:
-        """``ms_max`` per loop."""
-        return tuple(float(v) for v in np.broadcast_to(np.asarray(self.ms_max, dtype=float), (2,)))
+        """``ms_max`` per loop: as given when one per loop, else for two loops (:meth:`loop_ms_limits` for n)."""
+        if np.ndim(self.ms_max) == 0:
+            return self.loop_ms_limits(2)
+        return tuple(float(v) for v in np.asarray(self.ms_max, dtype=float))
+
+    def loop_ms_limits(self, n: int) -> tuple:
+        """``ms_max`` for each of ``n`` loops."""
+        limits = np.atleast_1d(np.asarray(self.ms_max, dtype=float))
+        if limits.size not in (1, n):
+            raise ValueError(f'ms_max needs one value or {n} (one per loop); got {self.ms_max!r}')
+        return tuple(float(v) for v in np.broadcast_to(limits, (n,)))
 
     def step_sequence(self, models, pairing=((0, 0), (1, 1))) -> StepSequence:
         """The steps of the criterion (``steps``, or the default from the paired elements)."""
+        n = len(pairing)
         if self.steps is not None:
+            if self.steps.n != n:
+                raise ValueError(f'the step sequence has {self.steps.n} steps, the loops are {n}: one step per loop')
             return self.steps
-        models = _check_models(models)
+        models = _check_models(models, n)
         slow = max(_characteristic_time(models[f'g{m + 1}{a + 1}']) for m, a in pairing)
-        return StepSequence(tuple(self.amplitudes), 8.0 * slow)
+        amplitudes = (1.0,) * n if self.amplitudes is None else tuple(self.amplitudes)
+        if len(amplitudes) != n:
+            raise ValueError(f'amplitudes needs {n} step sizes (one per loop); got {self.amplitudes!r}')
+        return StepSequence(amplitudes, 8.0 * slow)
 
     def saturation_limit(self, steps: StepSequence) -> float:
         return 0.05 * steps.segment if self.saturation_max is None else float(self.saturation_max)
@@ -139,7 +160,7 @@ class DesignOptions:
 
 @dataclass(frozen=True, eq=False)
 class Evaluation:
-    """One pair of PIDs on the model: robustness, performance, whether the constraints hold and why not."""
+    """One set of PIDs (one per loop) on the model: robustness, performance, whether the constraints hold, why not."""
 
     pids: tuple
     robustness: Robustness
@@ -161,9 +182,10 @@ def _reasons(rob: Robustness, perf: Performance, options: DesignOptions, steps: 
                    f'generalised Nyquist criterion)')
     if not perf.finite:
         out.append('the simulated closed loop diverges')
-    for i in range(2):
-        if rob.ms[i] > options.ms_limits[i]:
-            out.append(f'loop {i + 1}: Ms = {rob.ms[i]:.3f} > {options.ms_limits[i]:.4g}')
+    limits = options.loop_ms_limits(len(rob.ms))
+    for i in range(len(rob.ms)):
+        if rob.ms[i] > limits[i]:
+            out.append(f'loop {i + 1}: Ms = {rob.ms[i]:.3f} > {limits[i]:.4g}')
         if perf.overshoot[i] > options.overshoot_max:
             out.append(f'loop {i + 1}: overshoot {perf.overshoot[i]:.1f} % > {options.overshoot_max:g} %')
         lim = options.saturation_limit(steps)
@@ -181,8 +203,8 @@ def evaluate(models, loops: LoopSettings, pids=None, options: DesignOptions | No
     ``plant`` and ``data`` are the sampled plant and frequency grid, built when not given.
     """
     options = options or DesignOptions()
-    models = _check_models(models)
     loops = loops if pids is None else loops.with_pids(pids)
+    models = _check_models(models, loops.n)
     steps = options.step_sequence(models, loops.pairing)
     r = steps.setpoints(loops.sample_time)
     if plant is None or plant.samples < r.shape[1]:
@@ -237,7 +259,7 @@ class TuningResult:
             'new': self.new.to_dict(), 'old': self.old.to_dict(),
             'reference': None if self.reference is None else {**self.reference.to_dict(), 'blt': self.blt.to_dict()},
             'improvement': self.improvement, 'steps': self.steps.to_dict(),
-            'options': {'ms_max': list(o.ms_limits), 'overshoot_max': o.overshoot_max,
+            'options': {'ms_max': list(o.loop_ms_limits(len(self.new.pids))), 'overshoot_max': o.overshoot_max,
                         'saturation_max': o.saturation_limit(self.steps), 'structure': o.structure,
                         'search_range': o.search_range, 'popsize': o.popsize, 'maxiter': o.maxiter, 'seed': o.seed},
             'evaluations': self.evaluations, 'elapsed_s': self.elapsed,
@@ -263,6 +285,7 @@ class _Problem:
         kp = np.array([abs(p.kp) for p in seed_pids])
         ki = np.array([abs(p.ki) for p in seed_pids])
         ti = kp / ki
+        self.n = loops.n
         span = math.log10(options.search_range)
         self.with_d = options.structure == 'pid'
         self.with_weights = bool(options.setpoint_weights)
@@ -271,7 +294,7 @@ class _Problem:
         # 1/1500 of the running one) must not shut the search out of the gains that work.
         running = [p for p in loops.pids]
         bounds = []
-        for i in range(2):
+        for i in range(self.n):
             kps, kis, tds = [kp[i]], [ki[i]], [0.5 * ti[i]]
             old = running[i]
             if old.kp * self.sign[i] > 0 and old.ki * self.sign[i] > 0:
@@ -288,11 +311,11 @@ class _Problem:
                 bounds += [(0.0, 1.0)] * (2 if self.with_d else 1)
         self.bounds = bounds
         self.law = loops.pids
-        self.ms_limit = np.array(options.ms_limits) * (1.0 - options.margin)
+        self.ms_limit = np.array(options.loop_ms_limits(self.n)) * (1.0 - options.margin)
         self.sat_limit = options.saturation_limit(steps)
         self.scale = 1.0
         self.evaluations = 0
-        self.integrators = 2
+        self.integrators = self.n
 
     @property
     def dim(self) -> int:
@@ -305,24 +328,24 @@ class _Problem:
         return gains + ((2 if self.with_d else 1) if self.with_weights else 0)
 
     def gains(self, x: np.ndarray):
-        """(kp, ki, kd) arrays (2, B) from x (d, B)."""
+        """(kp, ki, kd) arrays (n, B) from x (d, B)."""
         x = np.atleast_2d(np.asarray(x, dtype=float).T).T if np.ndim(x) == 1 else np.asarray(x, dtype=float)
-        per = self.per_loop
-        kp = np.stack([self.sign[i] * 10.0 ** x[per * i] for i in range(2)])
-        ki = np.stack([self.sign[i] * 10.0 ** x[per * i + 1] for i in range(2)])
-        kd = np.stack([kp[i] * x[per * i + 2] for i in range(2)]) if self.with_d else np.zeros_like(kp)
+        per, n = self.per_loop, self.n
+        kp = np.stack([self.sign[i] * 10.0 ** x[per * i] for i in range(n)])
+        ki = np.stack([self.sign[i] * 10.0 ** x[per * i + 1] for i in range(n)])
+        kd = np.stack([kp[i] * x[per * i + 2] for i in range(n)]) if self.with_d else np.zeros_like(kp)
         return kp, ki, kd
 
     def weights(self, x: np.ndarray):
-        """(b, c) arrays (2, B) from x (d, B): the searched weights, or the running ones."""
+        """(b, c) arrays (n, B) from x (d, B): the searched weights, or the running ones."""
         x = np.asarray(x, dtype=float)
-        shape = (2, x.shape[1])
+        shape = (self.n, x.shape[1])
         if not self.with_weights:
             return (np.array([[p.b] for p in self.law]) * np.ones(shape),
                     np.array([[p.c] for p in self.law]) * np.ones(shape))
         per, first = self.per_loop, 3 if self.with_d else 2
-        b = np.stack([x[per * i + first] for i in range(2)])
-        c = np.stack([x[per * i + first + 1] for i in range(2)]) if self.with_d else \
+        b = np.stack([x[per * i + first] for i in range(self.n)])
+        c = np.stack([x[per * i + first + 1] for i in range(self.n)]) if self.with_d else \
             np.array([[p.c] for p in self.law]) * np.ones(shape)
         return b, c
 
@@ -331,7 +354,7 @@ class _Problem:
         kp, ki, kd = self.gains(x)
         b, c = self.weights(x)
         return tuple(replace(self.law[i].with_gains(kp[i, 0], ki[i, 0], kd[i, 0]), b=float(b[i, 0]),
-                             c=float(c[i, 0])) for i in range(2))
+                             c=float(c[i, 0])) for i in range(self.n))
 
     def x_of(self, pids) -> np.ndarray | None:
         """The search point of ``pids`` (None when the signs differ or a gain is zero)."""
@@ -368,10 +391,9 @@ class _Problem:
         batch = x.shape[1]
         self.evaluations += batch
         g = self.arrays(kp, ki, kd, *self.weights(x))
-        c1 = _pid_batch_response(kp[0], ki[0], kd[0], g['tf'][0], self.data.w, self.h)
-        c2 = _pid_batch_response(kp[1], ki[1], kd[1], g['tf'][1], self.data.w, self.h)
-        s1, s2, det = _sensitivities(self.data.g, c1, c2)
-        ms = np.stack([np.nanmax(s1, axis=-1), np.nanmax(s2, axis=-1)], axis=-1)
+        c = [_pid_batch_response(kp[i], ki[i], kd[i], g['tf'][i], self.data.w, self.h) for i in range(self.n)]
+        s, det = _loop_sensitivities(self.data.g, c)
+        ms = np.moveaxis(np.nanmax(s, axis=-1), 0, -1)
         z = _encirclements(det, self.integrators)
         stable = (np.abs(z) < 0.25) & np.all(np.isfinite(ms), axis=-1)
         f = np.full(batch, 1e3)
@@ -398,12 +420,12 @@ def design(models, loops: LoopSettings, options: DesignOptions | None = None,
            reference: BltResult | None = None, plant: SampledPlant | None = None,
            data: FrequencyData | None = None) -> TuningResult:
     """
-    Design both loops' PIDs jointly on the identified model (module docstring, *The design*).
+    Design the n loops' PIDs jointly on the identified model (module docstring, *The design*).
 
     Parameters
     ----------
     models : dict
-        ``g11`` ... ``g22`` (FractionalModel), deviation model around the operating point.
+        ``g11`` ... ``gnn`` (FractionalModel), deviation model around the operating point.
     loops : LoopSettings
         The loops as they run now (their PIDs are the "old" gains; their law, N, b, c are kept).
     options : DesignOptions, optional
@@ -422,10 +444,11 @@ def design(models, loops: LoopSettings, options: DesignOptions | None = None,
     """
     started = time.perf_counter()
     options = options or DesignOptions()
-    models = _check_models(models)
+    models = _check_models(models, loops.n)
     steps = options.step_sequence(models, loops.pairing)
+    ms_limits = options.loop_ms_limits(loops.n)
     h = loops.sample_time
-    n = steps.indices(h)[2]
+    n = steps.indices(h)[-1]
     if plant is None:
         plant = SampledPlant.from_models(models, h, n)
     elif plant.samples < n or plant.h != h:
@@ -474,7 +497,7 @@ def design(models, loops: LoopSettings, options: DesignOptions | None = None,
     new_eval = evaluate(models, loops, pids, options, plant, data)
     # The refined peaks may sit a little above the grid's: back off the gains until they hold.
     for _ in range(60):
-        if all(m <= lim for m, lim in zip(new_eval.robustness.ms, options.ms_limits)) \
+        if all(m <= lim for m, lim in zip(new_eval.robustness.ms, ms_limits)) \
                 or not new_eval.robustness.stable:
             break
         pids = tuple(p.with_gains(0.995 * p.kp, 0.995 * p.ki, 0.995 * p.kd) for p in pids)

@@ -1,5 +1,5 @@
 r"""
-The PID law of the tuning: controller settings, the two loops, and the discrete law of relay_pid.
+The PID law of the tuning: controller settings, the n loops, and the discrete law of relay_pid.
 
 The controller is the discrete law of ``relay_pid.control.PidController``, replicated in
 :class:`DiscretePid` (this module imports neither ROS nor relay_pid; a test drives both with the
@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-__all__ = ['ANTI_WINDUP_MODES', 'DiscretePid', 'LoopSettings', 'PidSettings']
+__all__ = ['ANTI_WINDUP_MODES', 'DiscretePid', 'LoopSettings', 'MAX_LOOPS', 'PidSettings']
 
 
 ANTI_WINDUP_MODES = ('back_calculation', 'conditional', 'none')
@@ -111,71 +111,99 @@ def _limit(value, default: float) -> float:
     return default if value is None else float(value)
 
 
+#: Most loops the tuning takes: the elements are named g11 .. g99, one digit per index.
+MAX_LOOPS = 9
+
+
+def _count(what: str, values, n: int) -> tuple:
+    try:
+        values = tuple(values)
+    except TypeError:
+        raise ValueError(f'{what} must be a sequence of {n} (one per loop); got {values!r}') from None
+    return values
+
+
 @dataclass(frozen=True)
 class LoopSettings:
     """
-    The two loops as the controller runs them.
+    The n decentralised loops (n = 1 .. 9) as the controller runs them.
+
+    The number of loops n is the number of PIDs; the other per-loop fields default to n of
+    their kind (identity pairing, no limits, a zero operating point).
 
     Attributes
     ----------
     sample_time : float
         Controller sample time :math:`h` (s).
-    pids : (PidSettings, PidSettings)
-        By loop.
-    pairing : ((int, int), (int, int))
-        ``(measured output, driven input)`` of each loop (0-based).
-    u_limits : ((float, float), (float, float))
-        Limits of the input each loop drives, absolute (``-inf``/``inf``: none).
+    pids : tuple of PidSettings
+        By loop, n of them.
+    pairing : tuple of (int, int)
+        ``(measured output, driven input)`` of each loop (0-based): a permutation pairing, each
+        output and each input in exactly one loop; default ``((0, 0), (1, 1), ...)``.
+    u_limits : tuple of (float, float)
+        Limits of the input each loop drives, absolute (``-inf``/``inf`` or None: none).
     anti_windup : {'back_calculation', 'conditional', 'none'}
-    u_operating : (float, float)
+    u_operating : tuple of float
         The input each loop drives at the operating point the model is linearised around; the
         simulation works in deviations from it, so the limits become ``u_limits - u_operating``.
     """
 
     sample_time: float
     pids: tuple
-    pairing: tuple = ((0, 0), (1, 1))
-    u_limits: tuple = ((-math.inf, math.inf), (-math.inf, math.inf))
+    pairing: tuple | None = None
+    u_limits: tuple | None = None
     anti_windup: str = 'back_calculation'
-    u_operating: tuple = (0.0, 0.0)
+    u_operating: tuple | None = None
 
     def __post_init__(self) -> None:
         h = _finite('LoopSettings.sample_time', self.sample_time)
         if h <= 0:
             raise ValueError(f'LoopSettings.sample_time must be > 0; got {self.sample_time!r}')
         object.__setattr__(self, 'sample_time', h)
-        pids = tuple(p if isinstance(p, PidSettings) else PidSettings(**p) for p in self.pids)
-        if len(pids) != 2:
-            raise ValueError(f'LoopSettings.pids needs two loops; got {len(pids)}')
+        pids = tuple(p if isinstance(p, PidSettings) else PidSettings(**p)
+                     for p in _count('LoopSettings.pids', self.pids, 'n'))
+        n = len(pids)
+        if not 1 <= n <= MAX_LOOPS:
+            raise ValueError(f'LoopSettings.pids needs 1 to {MAX_LOOPS} loops (two for TITO); got {n}')
         object.__setattr__(self, 'pids', pids)
+        raw = tuple((i, i) for i in range(n)) if self.pairing is None else self.pairing
         try:
-            pairing = tuple((int(m), int(a)) for m, a in self.pairing)
+            pairing = tuple((int(m), int(a)) for m, a in raw)
         except (TypeError, ValueError):
-            raise ValueError(f'pairing must be ((out, in), (out, in)); got {self.pairing!r}') from None
-        if sorted(p[0] for p in pairing) != [0, 1] or sorted(p[1] for p in pairing) != [0, 1]:
-            raise ValueError(f'pairing must use each output and each input once; got {self.pairing!r}')
+            raise ValueError(f'pairing must be n = {n} pairs ((out, in), ...); got {self.pairing!r}') from None
+        if len(pairing) != n or sorted(p[0] for p in pairing) != list(range(n)) \
+                or sorted(p[1] for p in pairing) != list(range(n)):
+            raise ValueError(f'pairing must use each output and each input 0 .. {n - 1} once; got {self.pairing!r}')
         object.__setattr__(self, 'pairing', pairing)
-        limits = tuple((_limit(lo, -math.inf), _limit(hi, math.inf)) for lo, hi in self.u_limits)
-        if len(limits) != 2 or any(math.isnan(v) for lim in limits for v in lim) \
+        raw = ((None, None),) * n if self.u_limits is None else _count('u_limits', self.u_limits, n)
+        try:
+            limits = tuple((_limit(lo, -math.inf), _limit(hi, math.inf)) for lo, hi in raw)
+        except (TypeError, ValueError):
+            limits = ()
+        if len(limits) != n or any(math.isnan(v) for lim in limits for v in lim) \
                 or not all(lo < hi for lo, hi in limits):
-            raise ValueError(f'u_limits must be two (low, high) with low < high; got {self.u_limits!r}')
+            raise ValueError(f'u_limits must be {n} (low, high) with low < high; got {self.u_limits!r}')
         object.__setattr__(self, 'u_limits', limits)
         if self.anti_windup not in ANTI_WINDUP_MODES:
             raise ValueError(f'anti_windup must be one of {ANTI_WINDUP_MODES}; got {self.anti_windup!r}')
-        op = tuple(_finite('u_operating', v) for v in self.u_operating)
-        if len(op) != 2:
-            raise ValueError(f'u_operating needs two values; got {self.u_operating!r}')
+        raw = (0.0,) * n if self.u_operating is None else _count('u_operating', self.u_operating, n)
+        op = tuple(_finite('u_operating', v) for v in raw)
+        if len(op) != n:
+            raise ValueError(f'u_operating needs {n} values (one per loop); got {self.u_operating!r}')
         object.__setattr__(self, 'u_operating', op)
+
+    @property
+    def n(self) -> int:
+        """The number of loops."""
+        return len(self.pids)
 
     @classmethod
     def from_preset(cls, preset: dict, u_operating=None) -> 'LoopSettings':
         """From a relay_pid preset dict (``relay_pid.presets.PRESETS[name]``: plain data)."""
         try:
             return cls(preset['sample_time'], tuple(PidSettings(**g) for g in preset['gains']),
-                       preset.get('pairing', ((0, 0), (1, 1))),
-                       preset.get('u_limits', ((None, None), (None, None))),
-                       preset.get('anti_windup', 'back_calculation'),
-                       (0.0, 0.0) if u_operating is None else u_operating)
+                       preset.get('pairing'), preset.get('u_limits'),
+                       preset.get('anti_windup', 'back_calculation'), u_operating)
         except KeyError as exc:
             raise ValueError(f'the preset lacks the key {exc.args[0]!r}') from None
 
@@ -185,7 +213,7 @@ class LoopSettings:
 
     @property
     def deviation_limits(self) -> np.ndarray:
-        """(2, 2) limits of each loop's input in deviation from the operating point."""
+        """(n, 2) limits of each loop's input in deviation from the operating point."""
         return np.array([[lo - u0, hi - u0] for (lo, hi), u0 in zip(self.u_limits, self.u_operating)])
 
     @property

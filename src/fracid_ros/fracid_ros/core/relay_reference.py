@@ -1,8 +1,8 @@
 r"""
-The classic reference of TITO relay autotuning: ultimate points, Ziegler-Nichols, BLT.
+The classic reference of decentralised relay autotuning: ultimate points, Ziegler-Nichols, BLT.
 
-The classic TITO relay autotuning: ultimate gains and periods of the loops (from the relay
-oscillation of the record, :func:`relay_ultimate`, or from the model), Ziegler-Nichols settings
+The classic relay autotuning of n loops (TITO: n = 2): ultimate gains and periods of the loops
+(from the relay oscillation of the record, :func:`relay_ultimate`, or from the model), Ziegler-Nichols settings
 :math:`K_{ZN} = K_u/2.2`, :math:`T_{ZN} = P_u/1.2`, detuned by the biggest log-modulus tuning
 (Luyben, *Ind. Eng. Chem. Process Des. Dev.* 25, 1986): :math:`K_c = K_{ZN}/F`,
 :math:`T_I = F\,T_{ZN}`, with :math:`F` such that
@@ -12,7 +12,9 @@ oscillation of the record, :func:`relay_ultimate`, or from the model), Ziegler-N
     L_{cm}^{\max} = \max_\omega 20 \log_{10}\Bigl|\frac{W}{1 + W}\Bigr| = 2n\ \mathrm{dB}
     \ (= 4\ \mathrm{dB},\ n = 2),\qquad W = -1 + \det(I + G C),
 
-evaluated on the model.
+evaluated on the model.  :math:`L_{cm}` grows as F falls (all gains up together), so F is the
+root of :math:`L_{cm}^{\max}(F) = 2n` bracketed by doubling from 1 (Luyben's F >= 1: the
+Ziegler-Nichols settings themselves when they already meet it).
 """
 
 from __future__ import annotations
@@ -94,7 +96,7 @@ def _oscillation(t: np.ndarray, x: np.ndarray, skip: int = 1, deadband: float = 
 
 
 def relay_ultimate(t: ArrayLike, y: ArrayLike, relay: ArrayLike, loops: LoopSettings, heights,
-                   signs=(1, 1), window: float | None = None, skip: int = 1, deadband=(0.0, 0.0),
+                   signs=None, window: float | None = None, skip: int = 1, deadband=None,
                    smooth=1) -> tuple:
     """
     Ultimate gain and period of each loop from a closed-loop relay record (describing function).
@@ -113,17 +115,17 @@ def relay_ultimate(t: ArrayLike, y: ArrayLike, relay: ArrayLike, loops: LoopSett
     Parameters
     ----------
     t : array_like, shape (N,)
-    y : array_like, shape (2, N)
+    y : array_like, shape (n, N)
         Measured outputs by output index.
     relay : array_like, shape (N,)
         1 where a relay was in.
     loops : LoopSettings
         The loops as they ran in the experiment (pairing, PIDs).
-    heights, signs : (float, float)
-        Relay heights and process-gain signs by loop.
+    heights, signs : sequence of n float
+        Relay heights and process-gain signs by loop (signs default to +1).
     window : float, optional
         Analyse only this long from the first relay sample (s).
-    deadband : (float, float)
+    deadband : sequence of n float, optional
         Schmitt-trigger band of the crossings by loop (0: none, the classic analysis); under
         measurement noise a few noise standard deviations, or noise crossings shorten the period.
     smooth : int or 'auto'
@@ -133,7 +135,7 @@ def relay_ultimate(t: ArrayLike, y: ArrayLike, relay: ArrayLike, loops: LoopSett
 
     Returns
     -------
-    ((Ku1, Pu1), (Ku2, Pu2))
+    ((Ku1, Pu1), ..., (Kun, Pun))
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -145,8 +147,14 @@ def relay_ultimate(t: ArrayLike, y: ArrayLike, relay: ArrayLike, loops: LoopSett
     sel &= on
     if window is not None:
         sel &= t < t[k0] + window
+    n = loops.n
+    signs = (1,) * n if signs is None else tuple(signs)
+    deadband = (0.0,) * n if deadband is None else tuple(deadband)
+    for name, values in (('heights', tuple(heights)), ('signs', signs), ('deadband', deadband)):
+        if len(values) != n:
+            raise ValueError(f'{name} needs {n} values (one per loop); got {values!r}')
     out = []
-    for i in range(2):
+    for i in range(n):
         d = _finite('relay height', heights[i])
         if d <= 0:
             raise ValueError(f'relay heights must be > 0; got {heights!r}')
@@ -210,34 +218,38 @@ def _blt_pids(loops, ultimate, kind, f):
 
 
 def blt(models, loops: LoopSettings, ultimate=None, kind: str = 'pi', detuning: float | None = None,
-        lcm_target: float = 4.0, continuous: bool = False, data: FrequencyData | None = None) -> BltResult:
+        lcm_target: float | None = None, continuous: bool = False, data: FrequencyData | None = None) -> BltResult:
     """
-    Biggest-log-modulus tuning (Luyben 1986) of the two loops.
+    Biggest-log-modulus tuning (Luyben 1986) of the n loops.
 
     Parameters
     ----------
     models : dict
-        The four elements (the criterion is evaluated on them).
+        The n^2 elements (the criterion is evaluated on them).
     loops : LoopSettings
         Sample time, pairing and the law (weights, filter ratio) the settings are for.
-    ultimate : ((Ku1, Pu1), (Ku2, Pu2)), optional
-        By loop, e.g. from :func:`relay_ultimate`; default: each paired diagonal element's own
-        ultimate point (:func:`ultimate_from_model`, the other loop open, as Luyben).
+    ultimate : ((Ku1, Pu1), ..., (Kun, Pun)), optional
+        By loop, e.g. from :func:`relay_ultimate`; default: each paired element's own
+        ultimate point (:func:`ultimate_from_model`, the other loops open, as Luyben).
     kind : {'pi', 'pid'}
         Ziegler-Nichols PI (Luyben's choice) or PID (:math:`T_D` divided by F as well).
     detuning : float, optional
         A fixed F instead of the log-modulus criterion.
-    lcm_target : float
-        :math:`L_{cm}^{\\max}` in dB; Luyben's :math:`2n = 4` dB for a 2 x 2 system.
+    lcm_target : float, optional
+        :math:`L_{cm}^{\\max}` in dB; default Luyben's :math:`2n` (4 dB for a 2 x 2 system, 6 dB
+        for 3 x 3).
     continuous : bool
         Continuous loop (the literature's setting) instead of the sampled one.
     """
-    models = _check_models(models)
+    models = _check_models(models, loops.n)
     h = 0.0 if continuous else loops.sample_time
+    lcm_target = 2.0 * loops.n if lcm_target is None else _finite('lcm_target', lcm_target)
     if ultimate is None:
         pairs = [f'g{m + 1}{a + 1}' for m, a in loops.pairing]
         ultimate = tuple(ultimate_from_model(models[name], h, sign=pid.kp or None)
                          for name, pid in zip(pairs, loops.pids))
+    elif len(ultimate) != loops.n:
+        raise ValueError(f'ultimate needs {loops.n} (Ku, Pu) pairs (one per loop); got {ultimate!r}')
     if data is None:
         data = FrequencyData.build(models, loops.pairing, h)
 

@@ -13,8 +13,17 @@ G_{m_i a_j}` is the plant in loop order.  The sampled plant seen by the digital 
 exact as :math:`K \to \infty` (Richardson-extrapolated from :math:`K` = 32 and 64); the :math:`k = 0`
 term alone is the usual hold approximation
 :math:`G(j\omega)\,\mathrm{sinc}(\omega h / 2)\,e^{-j\omega h/2}` and the alias terms correct it
-near the Nyquist frequency.  With :math:`C = \mathrm{diag}(c_1, c_2)` the effective open loop of
-loop :math:`i` with the other loop closed is
+near the Nyquist frequency.  With :math:`C = \mathrm{diag}(c_1, \dots, c_n)` each loop's
+sensitivity with the others closed is the diagonal element
+
+.. math::
+
+    S_i = \bigl[(I + \tilde G C)^{-1}\bigr]_{ii}
+        = \frac{\det\bigl(I + \tilde G C\bigr)_{\hat\imath\hat\imath}}{\det(I + \tilde G C)},
+
+:math:`(\cdot)_{\hat\imath\hat\imath}` the matrix without row and column :math:`i` (the
+cofactor; 1 for :math:`n = 1`).  For two loops this is the effective open loop of loop :math:`i`
+with the other loop closed,
 
 .. math::
 
@@ -22,16 +31,16 @@ loop :math:`i` with the other loop closed is
         {1 + c_j \tilde g_{jj}}\Bigr),\qquad
     S_i = \frac{1}{1 + L_i^{\mathrm{eff}}} = \frac{1 + c_j \tilde g_{jj}}{\det(I + \tilde G C)},
 
-which is the diagonal element of the output sensitivity :math:`(I + \tilde G C)^{-1}`; the
-robustness measure of each loop is :math:`M_{s,i} = \max_\omega |S_i(j\omega)|`
+computed in this closed form for :math:`n = 2`; the robustness measure of each loop is
+:math:`M_{s,i} = \max_\omega |S_i(j\omega)|`
 (Astrom and Hagglund, *Advanced PID Control*, 2006, ch. 4: :math:`1/M_s` is the shortest distance
 from the Nyquist curve to -1) on a dense logarithmic grid up to the Nyquist frequency, refined
 around the peak.  Closed-loop stability is the generalised Nyquist criterion on the return
-difference :math:`F = \det(I + \tilde G C)`: with stable elements and :math:`n` integrating
+difference :math:`F = \det(I + \tilde G C)`: with stable elements and :math:`n_I` integrating
 loops, the number of closed-loop poles outside the unit circle is
-:math:`Z = n/2 - \Delta/\pi`, :math:`\Delta` the change of :math:`\arg F` from
+:math:`Z = n_I/2 - \Delta/\pi`, :math:`\Delta` the change of :math:`\arg F` from
 :math:`\omega \to 0^+` to the Nyquist frequency (the indentation around :math:`z = 1` contributes
-:math:`-n\pi`).
+:math:`-n_I\pi`), for any number of loops.
 """
 
 from __future__ import annotations
@@ -39,6 +48,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from dataclasses import replace
 import math
+import re
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -48,25 +58,61 @@ from fracid_ros.core.models import model_kernel
 from fracid_ros.core.pid import LoopSettings
 from fracid_ros.core.pid import PidSettings
 
-__all__ = ['ALIAS_TERMS', 'ELEMENTS', 'FrequencyData', 'Robustness', 'frequency_grid', 'lcm_max',
-           'pid_frequency_response', 'robustness', 'sampled_frequency_response', 'sensitivity_curves']
+__all__ = ['ALIAS_TERMS', 'ELEMENTS', 'FrequencyData', 'Robustness', 'element_names', 'frequency_grid',
+           'lcm_max', 'loop_sensitivities', 'model_size', 'pid_frequency_response', 'return_difference',
+           'robustness', 'sampled_frequency_response', 'sensitivity_curves']
 
+#: The elements of a TITO plant.
 ELEMENTS = ('g11', 'g12', 'g21', 'g22')
+_ELEMENT_NAME = re.compile(r'g([1-9])([1-9])')
 #: Alias terms K of the sampled frequency response on each side of the base band (Richardson with 2K).
 ALIAS_TERMS = 32
 
 
-def _element(models, name: str):
+def element_names(n: int) -> tuple:
+    """``('g11', 'g12', ..., 'gnn')``: the elements of an n x n plant, row by row (g_ij: input j to output i)."""
+    return tuple(f'g{i + 1}{j + 1}' for i in range(n) for j in range(n))
+
+
+def model_size(models) -> int:
+    """
+    n of the n x n plant ``models`` describes: the largest index among its keys ``gij``.
+
+    2 when no key names an element (so that the error then names the TITO elements).
+    """
+    try:
+        keys = list(models)
+    except TypeError:
+        return 2
+    found = [m for m in (_ELEMENT_NAME.fullmatch(str(k)) for k in keys) if m]
+    if not found:
+        return 2
+    return max(max(int(m.group(1)), int(m.group(2))) for m in found)
+
+
+def _element(models, name: str, n: int):
     try:
         return models[name]
     except (KeyError, TypeError):
-        raise ValueError(f'models must hold the four elements {ELEMENTS}; {name!r} is missing') from None
+        if n == 2:
+            raise ValueError(f'models must hold the four elements {ELEMENTS}; {name!r} is missing') from None
+        raise ValueError(f'models of a {n} x {n} plant must hold the {n * n} elements g11 .. g{n}{n}; '
+                         f'{name!r} is missing') from None
 
 
-def _check_models(models) -> dict:
+def _check_models(models, n: int | None = None) -> dict:
+    """
+    The n^2 elements of ``models`` (n inferred from its keys, :func:`model_size`), checked.
+
+    ``n``: the number of loops they are for; models of another size are refused.
+    """
+    size = model_size(models)
+    if n is not None and size != n:
+        raise ValueError(f'the models describe a {size} x {size} plant, the loops are {n}: a decentralised '
+                         f'design needs one loop per output')
     out = {}
-    for name in ELEMENTS:
-        m = _element(models, name)
+    for name in element_names(size):
+        m = _element(models, name, size)
         if not hasattr(m, 'frequency_response'):
             raise ValueError(f'{name} must be a FractionalModel; got {type(m).__name__}')
         out[name] = m
@@ -159,15 +205,17 @@ def frequency_grid(models, h: float, points: int = 1500) -> np.ndarray:
     ``h = 0``: to 1e3 / (fastest characteristic time) instead.
     """
     models = _check_models(models)
-    times = [_characteristic_time(models[n]) for n in ('g11', 'g22')]
+    size = model_size(models)
+    times = [_characteristic_time(models[f'g{i + 1}{i + 1}']) for i in range(size)]
     lo = 1e-3 / max(times)
     hi = math.pi / h if h > 0 else 1e3 / max(min(times), 1e-9)
     return np.logspace(math.log10(lo), math.log10(hi), points)
 
 
 def _loop_order(models, pairing) -> list:
-    """Elements in loop order: ``[[g~11, g~12], [g~21, g~22]]`` with g~ij = G[m_i][a_j]."""
-    return [[models[f'g{pairing[i][0] + 1}{pairing[j][1] + 1}'] for j in range(2)] for i in range(2)]
+    """Elements in loop order: ``[[g~11, g~12, ...], [g~21, ...], ...]`` with g~ij = G[m_i][a_j]."""
+    n = len(pairing)
+    return [[models[f'g{pairing[i][0] + 1}{pairing[j][1] + 1}'] for j in range(n)] for i in range(n)]
 
 
 @dataclass(frozen=True, eq=False)
@@ -175,21 +223,27 @@ class FrequencyData:
     """Sampled plant in loop order on a frequency grid (computed once per model)."""
 
     w: np.ndarray
-    g: np.ndarray            # (2, 2, nw), loop order
+    g: np.ndarray            # (n, n, nw), loop order
     h: float
 
     @classmethod
     def build(cls, models, pairing, h: float, w: ArrayLike | None = None, aliases: int = ALIAS_TERMS):
-        models = _check_models(models)
+        n = len(pairing)
+        models = _check_models(models, n)
         w = frequency_grid(models, h) if w is None else np.asarray(w, dtype=float)
         elements = _loop_order(models, pairing)
-        g = np.array([[sampled_frequency_response(elements[i][j], w, h, aliases) for j in range(2)]
-                      for i in range(2)])
+        g = np.array([[sampled_frequency_response(elements[i][j], w, h, aliases) for j in range(n)]
+                      for i in range(n)])
         return cls(w, g, h)
+
+    @property
+    def n(self) -> int:
+        """The number of loops."""
+        return int(self.g.shape[0])
 
 
 def _sensitivities(g: np.ndarray, c1: np.ndarray, c2: np.ndarray):
-    """|S_1|, |S_2| and det(I + G C) for controller responses c1, c2 of shape (B, nw)."""
+    """|S_1|, |S_2| and det(I + G C) of two loops for controller responses c1, c2 of shape (B, nw)."""
     m11 = 1.0 + g[0, 0] * c1
     m22 = 1.0 + g[1, 1] * c2
     det = m11 * m22 - g[0, 1] * g[1, 0] * c1 * c2
@@ -197,6 +251,37 @@ def _sensitivities(g: np.ndarray, c1: np.ndarray, c2: np.ndarray):
         s1 = np.abs(m22 / det)
         s2 = np.abs(m11 / det)
     return s1, s2, det
+
+
+def loop_sensitivities(g: np.ndarray, c: np.ndarray):
+    """
+    ``(|S|, det)``: each loop's :math:`|S_i|` with the others closed and :math:`\\det(I + \\tilde G C)`, any n.
+
+    ``g`` (n, n, nw) in loop order, ``c`` (n, B, nw) the loops' controller responses; returns
+    arrays (n, B, nw) and (B, nw).  :math:`S_i` is the cofactor ratio of the module docstring
+    (determinants never fail on a singular matrix: its :math:`|S_i|` is inf, as in the 2 x 2
+    form); for two loops :func:`robustness` uses the closed form, which this equals to round-off.
+    """
+    g = np.asarray(g)
+    c = np.asarray(c)
+    n = g.shape[0]
+    gm = np.moveaxis(g, -1, 0)                          # (nw, n, n)
+    cm = np.moveaxis(c, 0, -1)                          # (B, nw, n)
+    # (G C)_ij = g~_ij c_j
+    ret = np.eye(n) + gm[None] * cm[:, :, None, :]      # (B, nw, n, n)
+    with np.errstate(all='ignore'):
+        det = np.linalg.det(ret)
+        keep = [np.delete(np.arange(n), i) for i in range(n)]
+        s = np.stack([np.abs(np.linalg.det(ret[..., k[:, None], k[None, :]]) / det) for k in keep])
+    return s, det
+
+
+def _loop_sensitivities(data_g: np.ndarray, c: list):
+    """|S_i| (n, B, nw) and det (B, nw): the 2 x 2 closed form for two loops, else the cofactors."""
+    if len(c) == 2:
+        s1, s2, det = _sensitivities(data_g, c[0], c[1])
+        return np.stack([s1, s2]), det
+    return loop_sensitivities(data_g, np.stack(c))
 
 
 def _encirclements(det: np.ndarray, integrators) -> np.ndarray:
@@ -209,9 +294,9 @@ def _encirclements(det: np.ndarray, integrators) -> np.ndarray:
 @dataclass(frozen=True)
 class Robustness:
     """
-    Frequency-domain robustness of the two loops.
+    Frequency-domain robustness of the n loops.
 
-    ``ms`` and ``w_peak`` by loop (each with the other loop closed); ``stable`` from the
+    ``ms`` and ``w_peak`` by loop (each with the others closed); ``stable`` from the
     generalised Nyquist criterion; ``unstable_poles`` the count it gives (rounded);
     ``ms_mimo`` the peak of the largest singular value of :math:`(I + \\tilde G C)^{-1}`.
     """
@@ -229,19 +314,20 @@ class Robustness:
 
 def _point_response(models, pairing, h, w, aliases=ALIAS_TERMS):
     elements = _loop_order(models, pairing)
+    n = len(pairing)
     return np.array([[sampled_frequency_response(elements[i][j], np.atleast_1d(w), h, aliases)
-                      for j in range(2)] for i in range(2)])
+                      for j in range(n)] for i in range(n)])
 
 
 def robustness(models, loops: LoopSettings, data: FrequencyData | None = None, refine: bool = True,
                continuous: bool = False) -> Robustness:
     """
-    Maximum sensitivity of each loop with the other closed, and closed-loop stability.
+    Maximum sensitivity of each loop with the others closed, and closed-loop stability.
 
     Parameters
     ----------
     models : dict
-        ``g11`` ... ``g22`` (:class:`~fracid_ros.core.models.FractionalModel`).
+        ``g11`` ... ``gnn`` (:class:`~fracid_ros.core.models.FractionalModel`), n = ``loops.n``.
     loops : LoopSettings
     data : FrequencyData, optional
         A precomputed grid (:meth:`FrequencyData.build`); built when None.
@@ -250,10 +336,58 @@ def robustness(models, loops: LoopSettings, data: FrequencyData | None = None, r
     continuous : bool
         Analyse the continuous loop (no hold, continuous PID) instead of the sampled one.
     """
-    models = _check_models(models)
+    models = _check_models(models, loops.n)
     h = 0.0 if continuous else loops.sample_time
     if data is None:
         data = FrequencyData.build(models, loops.pairing, h)
+    if loops.n == 2:
+        return _robustness_two(models, loops, data, refine, h)
+    return _robustness_n(models, loops, data, refine, h)
+
+
+def _robustness_n(models, loops: LoopSettings, data: FrequencyData, refine: bool, h: float) -> Robustness:
+    """:func:`robustness` of any number of loops, by the cofactors of :func:`loop_sensitivities`."""
+    n = loops.n
+    c = [pid_frequency_response(p, data.w, h)[None] for p in loops.pids]
+    s, det = loop_sensitivities(data.g, np.stack(c))
+    integrators = sum(int(p.ki != 0) for p in loops.pids)
+    z = float(_encirclements(det, integrators)[0])
+    ms, wp = [], []
+    for i in range(n):
+        si = s[i, 0]
+        k = int(np.nanargmax(si))
+        peak, w_peak = float(si[k]), float(data.w[k])
+        if refine and 0 < k < len(data.w) - 1:
+            def neg(logw, i=i):
+                w = np.exp(logw)
+                g = _point_response(models, loops.pairing, h, w)
+                cw = np.stack([pid_frequency_response(p, w, h)[None] for p in loops.pids])
+                return -float(loop_sensitivities(g, cw)[0][i, 0, 0])
+            res = optimize.minimize_scalar(neg, bounds=(math.log(data.w[k - 1]), math.log(data.w[k + 1])),
+                                           method='bounded', options={'xatol': 1e-7})
+            if -res.fun > peak:
+                peak, w_peak = float(-res.fun), float(math.exp(res.x))
+        ms.append(peak)
+        wp.append(w_peak)
+    ms_mimo = _ms_mimo(data.g, [ci[0] for ci in c])
+    n_unstable = int(round(z))
+    return Robustness(tuple(ms), tuple(wp), bool(n_unstable == 0 and abs(z - n_unstable) < 0.25
+                                                 and all(math.isfinite(v) for v in ms)), n_unstable, ms_mimo)
+
+
+def _ms_mimo(g: np.ndarray, c: list) -> float:
+    """Peak of the largest singular value of S = (I + G C)^-1, n x n per frequency."""
+    n = len(c)
+    gc = g * np.stack(c)[None, :, :]
+    eye = np.eye(n)[:, :, None]
+    ret = np.moveaxis(eye + gc, -1, 0)
+    with np.errstate(all='ignore'):
+        sv = np.linalg.svd(ret, compute_uv=False)
+    return float(np.max(1.0 / sv[:, -1]))
+
+
+def _robustness_two(models, loops: LoopSettings, data: FrequencyData, refine: bool, h: float) -> Robustness:
+    """:func:`robustness` of two loops: the 2 x 2 closed form (the same numbers as the general path to round-off)."""
     p1, p2 = loops.pids
     c1 = pid_frequency_response(p1, data.w, h)[None]
     c2 = pid_frequency_response(p2, data.w, h)[None]
@@ -279,13 +413,7 @@ def robustness(models, loops: LoopSettings, data: FrequencyData | None = None, r
                 peak, w_peak = float(-res.fun), float(math.exp(res.x))
         ms.append(peak)
         wp.append(w_peak)
-    # largest singular value of S = (I + G C)^-1, 2 x 2 per frequency
-    gc = data.g * np.stack([c1[0], c2[0]])[None, :, :]
-    eye = np.eye(2)[:, :, None]
-    ret = np.moveaxis(eye + gc, -1, 0)
-    with np.errstate(all='ignore'):
-        sv = np.linalg.svd(ret, compute_uv=False)
-    ms_mimo = float(np.max(1.0 / sv[:, -1]))
+    ms_mimo = _ms_mimo(data.g, [c1[0], c2[0]])
     n_unstable = int(round(z))
     return Robustness(tuple(ms), tuple(wp), bool(n_unstable == 0 and abs(z - n_unstable) < 0.25
                                                  and all(math.isfinite(v) for v in ms)), n_unstable, ms_mimo)
@@ -293,32 +421,43 @@ def robustness(models, loops: LoopSettings, data: FrequencyData | None = None, r
 
 def sensitivity_curves(models, loops: LoopSettings, pids=None, data: FrequencyData | None = None) -> tuple:
     """
-    ``(w, |S_1(jw)|, |S_2(jw)|)``: each loop's sensitivity with the other loop closed, on the grid
+    ``(w, |S_1(jw)|, ..., |S_n(jw)|)``: each loop's sensitivity with the others closed, on the grid
     of :func:`robustness` (its peaks are ``Robustness.ms`` before their refinement); ``pids``
     replace ``loops.pids``.
     """
-    models = _check_models(models)
+    models = _check_models(models, loops.n)
     h = loops.sample_time
     if data is None:
         data = FrequencyData.build(models, loops.pairing, h)
-    p1, p2 = loops.pids if pids is None else pids
-    s1, s2, _ = _sensitivities(data.g, pid_frequency_response(p1, data.w, h)[None],
-                               pid_frequency_response(p2, data.w, h)[None])
-    return data.w, s1[0], s2[0]
+    pids = loops.pids if pids is None else tuple(pids)
+    s, _ = _loop_sensitivities(data.g, [pid_frequency_response(p, data.w, h)[None] for p in pids])
+    return (data.w,) + tuple(si[0] for si in s)
 
 
 def lcm_max(models, loops: LoopSettings, data: FrequencyData | None = None, continuous: bool = False) -> float:
     """
     Luyben's biggest log modulus :math:`\\max_\\omega 20\\log_{10}|W/(1+W)|`, :math:`W = \\det(I+GC) - 1` (dB).
+
+    Any number of loops: :math:`\\det(I + GC)` is the 2 x 2 closed form for two loops, else by LU.
     """
-    models = _check_models(models)
+    models = _check_models(models, loops.n)
     h = 0.0 if continuous else loops.sample_time
     if data is None:
         data = FrequencyData.build(models, loops.pairing, h)
-    c1 = pid_frequency_response(loops.pids[0], data.w, h)[None]
-    c2 = pid_frequency_response(loops.pids[1], data.w, h)[None]
-    _, _, det = _sensitivities(data.g, c1, c2)
+    c = [pid_frequency_response(p, data.w, h)[None] for p in loops.pids]
+    if loops.n == 2:
+        _, _, det = _sensitivities(data.g, c[0], c[1])
+    else:
+        det = return_difference(data.g, np.stack(c))
     wm = det - 1.0
     with np.errstate(divide='ignore', invalid='ignore'):
         lc = 20.0 * np.log10(np.abs(wm / det))
     return float(np.nanmax(lc))
+
+
+def return_difference(g: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """:math:`\\det(I + \\tilde G C)` (B, nw) for ``g`` (n, n, nw) in loop order and ``c`` (n, B, nw)."""
+    n = g.shape[0]
+    ret = np.eye(n) + np.moveaxis(g, -1, 0)[None] * np.moveaxis(c, 0, -1)[:, :, None, :]
+    with np.errstate(all='ignore'):
+        return np.linalg.det(ret)

@@ -21,6 +21,7 @@ from fracid_ros.core.haar import causal_convolve
 from fracid_ros.core.models import FractionalModel
 from fracid_ros.core.models import model_kernel
 from fracid_ros.core.robustness import _check_models
+from fracid_ros.core.robustness import model_size
 
 __all__ = ['OVERSAMPLE', 'SampledPlant', 'step_response_points']
 
@@ -62,7 +63,7 @@ def step_response_points(model: FractionalModel, t: ArrayLike, h: float, oversam
 @dataclass(frozen=True, eq=False)
 class SampledPlant:
     """
-    The plant at the sample rate: ``pulses[o, i, m]`` is output o's response at :math:`t_m` to a
+    The n x n plant at the sample rate: ``pulses[o, i, m]`` is output o's response at :math:`t_m` to a
     unit input i held on :math:`[0, h)` (``pulses[..., 0] = 0``: strictly proper, sampled before
     the input of the same instant acts).
     """
@@ -72,26 +73,33 @@ class SampledPlant:
 
     @classmethod
     def from_models(cls, models, h: float, samples: int, oversample: int = OVERSAMPLE) -> 'SampledPlant':
-        """Pulse responses :math:`p[m] = S(mh - L) - S((m-1)h - L)` from the kernels of the four models."""
+        """Pulse responses :math:`p[m] = S(mh - L) - S((m-1)h - L)` from the kernels of the n^2 models."""
         models = _check_models(models)
+        n = model_size(models)
         t = np.arange(samples + 1) * h
-        pulses = np.zeros((2, 2, samples))
-        for o in range(2):
-            for i in range(2):
+        pulses = np.zeros((n, n, samples))
+        for o in range(n):
+            for i in range(n):
                 s = step_response_points(models[f'g{o + 1}{i + 1}'], t, h, oversample)
                 pulses[o, i, 1:] = np.diff(s)[:samples - 1]
         return cls(pulses, float(h))
 
     @classmethod
     def from_step_responses(cls, steps, h: float, samples: int) -> 'SampledPlant':
-        """From step responses ``steps[o][i](t)`` (callables, delay included) at the sample instants."""
+        """From step responses ``steps[o][i](t)`` (callables, delay included, n x n) at the sample instants."""
         t = np.arange(samples) * h
-        pulses = np.zeros((2, 2, samples))
-        for o in range(2):
-            for i in range(2):
+        n = len(steps)
+        pulses = np.zeros((n, n, samples))
+        for o in range(n):
+            for i in range(n):
                 s = np.asarray(steps[o][i](t), dtype=float)
                 pulses[o, i] = np.concatenate([[s[0]], np.diff(s)])
         return cls(pulses, float(h))
+
+    @property
+    def n(self) -> int:
+        """Inputs (= outputs) of the plant."""
+        return int(self.pulses.shape[0])
 
     @property
     def samples(self) -> int:
@@ -101,11 +109,16 @@ class SampledPlant:
         return SampledPlant(self.pulses[:, :, :samples], self.h)
 
     def loop_order(self, pairing) -> np.ndarray:
-        """(2, 2, N) pulses in loop order."""
-        return np.array([[self.pulses[pairing[i][0], pairing[j][1]] for j in range(2)] for i in range(2)])
+        """(n, n, N) pulses in loop order."""
+        n = len(pairing)
+        if n != self.n:
+            raise ValueError(f'the plant has {self.n} inputs and outputs, the pairing {n} loops')
+        return np.array([[self.pulses[pairing[i][0], pairing[j][1]] for j in range(n)] for i in range(n)])
 
     def respond(self, u: ArrayLike) -> np.ndarray:
-        """Open-loop outputs (2, N) for inputs ``u`` (2, N), by input index."""
+        """Open-loop outputs (n, N) for inputs ``u`` (n, N), by input index."""
         u = np.asarray(u, dtype=float)
         n = u.shape[-1]
-        return np.array([sum(causal_convolve(self.pulses[o, i, :n], u[i], n) for i in range(2)) for o in range(2)])
+        size = self.n
+        return np.array([sum(causal_convolve(self.pulses[o, i, :n], u[i], n) for i in range(size))
+                         for o in range(size)])

@@ -1,5 +1,5 @@
 r"""
-Decentralised PID tuning of a TITO process from its four identified fractional elements.
+Decentralised PID tuning of an n x n process (n = 1 .. 9; TITO: n = 2) from its identified fractional elements.
 
 Everything here works on the fractional models exactly where they allow it: their frequency
 responses (robustness) and their operational-matrix kernels (closed-loop simulation).  The
@@ -10,13 +10,13 @@ same signals and holds them equal to round-off).
 The modules, one concept each (this one keeps every public name importable from here, and holds
 the graph's names):
 
-* :mod:`fracid_ros.core.pid`: controller settings, the two loops, the discrete PID law;
+* :mod:`fracid_ros.core.pid`: controller settings, the n loops, the discrete PID law;
 * :mod:`fracid_ros.core.robustness`: frequency responses of the sampled loops, Ms, stability;
 * :mod:`fracid_ros.core.sampled_plant`: the pulse responses from the operational-matrix kernels;
 * :mod:`fracid_ros.core.closed_loop`: the closed loops simulated at the sample instants;
 * :mod:`fracid_ros.core.performance`: setpoint-step sequences and their performance;
 * :mod:`fracid_ros.core.relay_reference`: ultimate points, Ziegler-Nichols, BLT;
-* :mod:`fracid_ros.core.design`: the evaluation of a pair of PIDs and their joint design.
+* :mod:`fracid_ros.core.design`: the evaluation of a set of PIDs and their joint design.
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ from fracid_ros.core.performance import performance_arrays
 from fracid_ros.core.pid import ANTI_WINDUP_MODES
 from fracid_ros.core.pid import DiscretePid
 from fracid_ros.core.pid import LoopSettings
+from fracid_ros.core.pid import MAX_LOOPS
 from fracid_ros.core.pid import PidSettings
 from fracid_ros.core.relay_reference import BltResult
 from fracid_ros.core.relay_reference import blt
@@ -48,8 +49,11 @@ from fracid_ros.core.robustness import ALIAS_TERMS
 from fracid_ros.core.robustness import ELEMENTS
 from fracid_ros.core.robustness import FrequencyData
 from fracid_ros.core.robustness import Robustness
+from fracid_ros.core.robustness import element_names
 from fracid_ros.core.robustness import frequency_grid
 from fracid_ros.core.robustness import lcm_max
+from fracid_ros.core.robustness import loop_sensitivities
+from fracid_ros.core.robustness import model_size
 from fracid_ros.core.robustness import pid_frequency_response
 from fracid_ros.core.robustness import robustness
 from fracid_ros.core.robustness import sampled_frequency_response
@@ -60,9 +64,10 @@ from fracid_ros.core.sampled_plant import step_response_points
 
 __all__ = [
     'ALIAS_TERMS', 'ANTI_WINDUP_MODES', 'BltResult', 'ClosedLoopResponse', 'DesignOptions', 'DiscretePid',
-    'ELEMENTS', 'Evaluation', 'FrequencyData', 'LoopSettings', 'OVERSAMPLE', 'Performance', 'PidSettings',
-    'Robustness', 'SampledPlant', 'StepSequence', 'TuningResult', 'blt', 'design', 'evaluate',
-    'frequency_grid', 'lcm_max', 'models_from_parameters', 'performance', 'performance_arrays',
+    'ELEMENTS', 'Evaluation', 'FrequencyData', 'LoopSettings', 'MAX_LOOPS', 'OVERSAMPLE', 'Performance',
+    'PidSettings', 'Robustness', 'SampledPlant', 'StepSequence', 'TuningResult', 'blt', 'design',
+    'element_names', 'evaluate', 'frequency_grid', 'lcm_max', 'loop_sensitivities', 'model_size',
+    'models_from_parameters', 'performance', 'performance_arrays',
     'performance_from_record', 'pid_frequency_response', 'relay_pid_parameters', 'relay_ultimate',
     'robustness', 'sampled_frequency_response', 'sensitivity_curves', 'simulate_loops', 'step_response_points',
     'ultimate_from_model', 'ziegler_nichols',
@@ -93,16 +98,16 @@ def performance_from_record(t: ArrayLike, y: ArrayLike, u: ArrayLike, loops: Loo
     ----------
     t : array_like, shape (N,)
         Sample times of the run, at the loops' sample time.
-    y, u : array_like, shape (2, N)
+    y, u : array_like, shape (n, N)
         Measured outputs and applied inputs, by output and input index (as the ``state`` and
         ``command`` topics carry them).
     loops : LoopSettings
         Pairing and limits (``u_operating``: the inputs before the first step, by loop).
     steps : StepSequence
-        The steps that were applied: loop 1's at ``t_first_step``, loop 2's one segment later.
+        The steps that were applied: loop 1's at ``t_first_step``, each next loop's one segment later.
     t_first_step : float
         Time of loop 1's step (the first sample with the new setpoint).
-    y_operating : (float, float), optional
+    y_operating : sequence of n float, optional
         The loops' setpoints before the step, by loop; default: the measured outputs at the
         sample before the step.
     """
@@ -110,7 +115,8 @@ def performance_from_record(t: ArrayLike, y: ArrayLike, u: ArrayLike, loops: Loo
     y = np.asarray(y, dtype=float)
     u = np.asarray(u, dtype=float)
     h = loops.sample_time
-    k1, _, n = steps.indices(h)
+    idx = steps.indices(h)
+    k1, n = idx[0], idx[-1]
     start = int(np.searchsorted(t, t_first_step - (k1 + 0.5) * h))     # k1 samples before the step
     if start + n > t.size:
         raise ValueError(f'the run holds {t.size - start} samples from the start of the sequence; the steps need {n}')
