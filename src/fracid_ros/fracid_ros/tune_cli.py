@@ -1,12 +1,13 @@
 """
-``fracid tune MODEL.json``: retune the two PID loops offline from an identified fractional TITO model.
+``fracid tune MODEL.json``: retune the n PID loops offline from an identified fractional model of n outputs.
 
-Reads the model JSON (``fracid identify --json``), the loops as they run now from a relay_pid
-preset (``--preset g1|g2|trms``) or a relay_pid parameter file (``--params FILE.yaml``), designs
-both PIDs jointly on the model (:func:`fracid_ros.core.tuning.design`), and prints the old, the
-BLT reference and the new gains with their predicted Ms, IAE and overshoot.  ``--json OUT``
-writes the result, ``--figure PNG`` the predicted step responses before and after, and each
-loop's |S(jw)| (the other loop closed) with the Ms limit.
+Reads the model JSON (``fracid identify --json``: elements g11 .. gnn, n = 1 .. 9; TITO n = 2),
+the loops as they run now from a relay_pid preset (``--preset g1|g2|trms|or3``) or a relay_pid
+parameter file (``--params FILE.yaml``, ``loops: n`` and groups loop1 .. loopn), designs the n
+PIDs jointly on the model (:func:`fracid_ros.core.tuning.design`), and prints the old, the BLT
+reference and the new gains with their predicted Ms, IAE and overshoot.  ``--json OUT`` writes
+the result, ``--figure PNG`` the predicted step responses before and after, and each loop's
+|S(jw)| (the other loops closed) with the Ms limit.
 
 Exit status: 0 when the new gains meet every constraint, 1 when they do not (printed with the
 reasons; the JSON is still written, marked ``"ok": false``), 2 for bad input.
@@ -36,21 +37,24 @@ class TuneUsageError(FracidError, ValueError):
     """A command-line value or input file that cannot be used."""
 
 
-def _pair(text: str) -> tuple[float, float]:
+def _values(text: str) -> tuple:
+    """One number per loop, comma-separated (the count is checked against the loops later)."""
     try:
-        a, b = (float(v) for v in text.split(','))
+        values = tuple(float(v) for v in text.split(','))
     except ValueError:
-        raise argparse.ArgumentTypeError(f'expected two numbers A,B; got {text!r}') from None
-    return a, b
+        raise argparse.ArgumentTypeError(f'expected one number per loop, A1,A2[,...]; got {text!r}') from None
+    if not 1 <= len(values) <= tuning.MAX_LOOPS:
+        raise argparse.ArgumentTypeError(f'expected 1 to {tuning.MAX_LOOPS} numbers; got {text!r}')
+    return values
 
 
 def _ms(text: str):
     try:
         values = [float(v) for v in text.split(',')]
     except ValueError:
-        raise argparse.ArgumentTypeError(f'expected MS or MS1,MS2; got {text!r}') from None
-    if len(values) not in (1, 2):
-        raise argparse.ArgumentTypeError(f'expected MS or MS1,MS2; got {text!r}')
+        raise argparse.ArgumentTypeError(f'expected MS or MS1,MS2[,...]; got {text!r}') from None
+    if not 1 <= len(values) <= tuning.MAX_LOOPS:
+        raise argparse.ArgumentTypeError(f'expected MS or MS1,MS2[,...]; got {text!r}')
     return values[0] if len(values) == 1 else tuple(values)
 
 
@@ -58,11 +62,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Add the ``tune`` options to ``parser`` (a subcommand parser of ``fracid``)."""
     parser.add_argument('model', type=Path, help='model JSON (fracid identify --json)')
     src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument('--preset', type=str.upper, choices=('G1', 'G2', 'TRMS'),
+    src.add_argument('--preset', type=str.upper, choices=('G1', 'G2', 'TRMS', 'OR3'),
                      help='the loops as relay_pid runs them with this preset')
     src.add_argument('--params', type=Path, metavar='YAML', help='a relay_pid parameter file')
-    parser.add_argument('--ms-max', type=_ms, default=1.6, metavar='MS[,MS2]',
-                        help='maximum sensitivity per loop, each with the other closed (default 1.6)')
+    parser.add_argument('--ms-max', type=_ms, default=1.6, metavar='MS[,MS2,...]',
+                        help='maximum sensitivity per loop, each with the others closed (default 1.6)')
     parser.add_argument('--overshoot-max', type=float, default=20.0, metavar='PCT',
                         help='overshoot allowed on each loop\'s step in %% (default 20)')
     parser.add_argument('--saturation-max', type=float, metavar='S',
@@ -70,11 +74,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument('--structure', choices=('pid', 'pi'), default='pid', help='controllers to design')
     parser.add_argument('--setpoint-weights', action='store_true',
                         help='design the setpoint weights b and c too, in [0, 1] (default: keep the running ones)')
-    parser.add_argument('--steps', type=_pair, metavar='A1,A2',
-                        help='setpoint steps of loop 1 and loop 2 (default: the preset\'s setpoint steps)')
+    parser.add_argument('--steps', type=_values, metavar='A1,A2[,...]',
+                        help='setpoint steps of loop 1, loop 2, ... (default: the preset\'s setpoint steps)')
     parser.add_argument('--segment', type=float, metavar='S',
-                        help='time between the two steps and after the second (default: from the model)')
-    parser.add_argument('--u-operating', type=_pair, metavar='U1,U2',
+                        help='time between the steps and after the last (default: from the model)')
+    parser.add_argument('--u-operating', type=_values, metavar='U1,U2[,...]',
                         help='inputs at the operating point, by loop, for the limits (default: the model '
                              'JSON\'s diagnostics.steady_state, else 0)')
     parser.add_argument('--seed', type=int, default=0, help='seed of the search (default 0)')
@@ -90,7 +94,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 
 def read_model(path: Path) -> tuple[dict, dict]:
-    """The four elements of a model JSON, and the JSON itself."""
+    """The n^2 elements of a model JSON (n from its element names g11 .. gnn), and the JSON itself."""
     if not path.exists():
         raise TuneUsageError(f'{path}: no such file')
     try:
@@ -100,9 +104,12 @@ def read_model(path: Path) -> tuple[dict, dict]:
     if not isinstance(data, dict):
         raise TuneUsageError(f'{path}: expected a JSON object with g11, g12, g21, g22')
     models = {}
-    for name in tuning.ELEMENTS:
+    n = tuning.model_size(data)
+    names = tuning.element_names(n)
+    for name in names:
         if name not in data:
-            raise TuneUsageError(f'{path}: no element {name!r} (a model JSON has g11, g12, g21, g22)')
+            listed = 'g11, g12, g21, g22' if n == 2 else f'the {n * n} elements g11 .. g{n}{n} of {n} outputs'
+            raise TuneUsageError(f'{path}: no element {name!r} (a model JSON has {listed})')
         try:
             models[name] = FractionalModel.from_dict(data[name])
         except (FracidError, ValueError, TypeError) as exc:
@@ -138,18 +145,22 @@ def preset_from_params(path: Path) -> dict:
     if params is None:
         raise TuneUsageError(f'{path}: no "<node>: ros__parameters:" section')
     flat = _flatten(params)
-    pairing = flat.get('pairing', [0, 0, 1, 1])
-    if not isinstance(pairing, list) or len(pairing) != 4:
-        raise TuneUsageError(f'{path}: pairing must be [out1, in1, out2, in2]; got {pairing!r}')
+    n = flat.get('loops', 2)
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= tuning.MAX_LOOPS:
+        raise TuneUsageError(f'{path}: loops must be an integer from 1 to {tuning.MAX_LOOPS}; got {n!r}')
+    pairing = flat.get('pairing', [i for i in range(n) for _ in range(2)])
+    if not isinstance(pairing, list) or len(pairing) != 2 * n:
+        shape = ', '.join(f'out{i + 1}, in{i + 1}' for i in range(n))
+        raise TuneUsageError(f'{path}: pairing must be [{shape}] ({2 * n} numbers for loops: {n}); got {pairing!r}')
     gains, limits, steps = [], [], []
-    for loop in ('loop1', 'loop2'):
+    for loop in (f'loop{i + 1}' for i in range(n)):
         g = {k: float(flat.get(f'{loop}.{k}', default)) for k, default in zip(
             _GAIN_KEYS, (1.0, 0.0, 0.0, 1.0, 0.0, 10.0))}
         gains.append(g)
         limits.append((float(flat.get(f'{loop}.u_min', -math.inf)), float(flat.get(f'{loop}.u_max', math.inf))))
         steps.append(float(flat.get(f'{loop}.setpoint', 1.0)) - float(flat.get(f'{loop}.setpoint_before_step', 0.0)))
     return {'sample_time': float(flat.get('sample_time', 0.25)),
-            'pairing': ((int(pairing[0]), int(pairing[1])), (int(pairing[2]), int(pairing[3]))),
+            'pairing': tuple((int(pairing[2 * i]), int(pairing[2 * i + 1])) for i in range(n)),
             'gains': tuple(gains), 'u_limits': tuple(limits),
             'anti_windup': str(flat.get('anti_windup', 'back_calculation')), 'loop_steps': tuple(steps)}
 
@@ -166,14 +177,17 @@ def _preset(args) -> tuple[dict, str]:
     return preset, f'preset {args.preset}'
 
 
-def _u_operating(args, data: dict, pairing) -> tuple[float, float]:
+def _u_operating(args, data: dict, pairing) -> tuple:
+    n = len(pairing)
     if args.u_operating is not None:
+        if len(args.u_operating) != n:
+            raise TuneUsageError(f'--u-operating needs {n} values (one per loop); got {len(args.u_operating)}')
         return args.u_operating
     steady = (data.get('diagnostics') or {}).get('steady_state') or {}
     u = steady.get('u')
-    if isinstance(u, list) and len(u) == 2 and all(isinstance(v, (int, float)) for v in u):
+    if isinstance(u, list) and len(u) == n and all(isinstance(v, (int, float)) for v in u):
         return tuple(float(u[a]) for _, a in pairing)
-    return (0.0, 0.0)
+    return (0.0,) * n
 
 
 # --------------------------------------------------------------------------------------------
@@ -197,7 +211,8 @@ def report(result: tuning.TuningResult, source: str, loops: tuning.LoopSettings)
     steps = result.steps
     o = result.options
     lines = [f'# loops: {source}, h = {loops.sample_time:g} s, pairing {list(loops.pairing)}; steps '
-             f'{list(steps.amplitudes)} every {steps.segment:.4g} s; Ms <= {list(o.ms_limits)}, overshoot <= '
+             f'{list(steps.amplitudes)} every {steps.segment:.4g} s; Ms <= {list(o.loop_ms_limits(loops.n))}, '
+             f'overshoot <= '
              f'{o.overshoot_max:g} %',
              f'{"":8s} {"":6s}  {"kp":>11s} {"ki":>11s} {"kd":>11s} {"Ms":>6s} {"IAE":>10s} {"OS %":>7s}']
     lines += _gain_rows('old', result.old)
@@ -216,21 +231,23 @@ def report(result: tuning.TuningResult, source: str, loops: tuning.LoopSettings)
 def plot(result: tuning.TuningResult, loops: tuning.LoopSettings, path: Path, title: str = '',
          models: dict | None = None, ms_max: float | None = None) -> None:
     """
-    The predicted step responses (outputs and inputs of both loops) of the old, BLT and new gains;
-    with ``models``, each loop's |S(jw)| (the other loop closed) below them, ``ms_max`` marked.
+    The predicted step responses (outputs and inputs of the n loops, a column each) of the old,
+    BLT and new gains; with ``models``, each loop's |S(jw)| (the others closed) below them,
+    ``ms_max`` marked.
     """
     import matplotlib
     matplotlib.use('Agg')
     from matplotlib import pyplot as plt
     rows = 3 if models is not None else 2
-    fig, axes = plt.subplots(rows, 2, figsize=(11, 3.3 * rows), constrained_layout=True)
-    for i in range(2):
+    n = loops.n
+    fig, axes = plt.subplots(rows, n, figsize=(5.5 * n, 3.3 * rows), constrained_layout=True, squeeze=False)
+    for i in range(n):
         axes[0, i].sharex(axes[1, i])
     cases = [('old', result.old, 'tab:gray', '--'), ('BLT', result.reference, 'tab:orange', '-.'),
              ('new', result.new, 'tab:blue', '-')]
     first = result.new.response
     t = first.t
-    for i in range(2):
+    for i in range(n):
         out, inp = loops.pairing[i]
         ax = axes[0, i]
         ax.step(t, first.r[i], where='post', color='k', lw=0.8, label='setpoint')
@@ -262,14 +279,15 @@ def plot(result: tuning.TuningResult, loops: tuning.LoopSettings, path: Path, ti
             if ev is None:
                 continue
             w, *sens = tuning.sensitivity_curves(models, loops, ev.pids)
-            for i in range(2):
+            for i in range(n):
                 axes[2, i].loglog(w, sens[i], style, color=color, lw=1.2,
                                   label=f'{label}: Ms {ev.robustness.ms[i]:.2f}')
-        for i in range(2):
+        limits = None if ms_max is None else np.broadcast_to(np.asarray(ms_max, dtype=float), (n,))
+        for i in range(n):
             ax = axes[2, i]
-            if ms_max is not None:
-                ax.axhline(ms_max, color='r', lw=0.8, ls=':', label=f'Ms limit {ms_max:g}')
-            ax.set_title(f'loop {i + 1}: |S(jw)|, the other loop closed')
+            if limits is not None:
+                ax.axhline(limits[i], color='r', lw=0.8, ls=':', label=f'Ms limit {limits[i]:g}')
+            ax.set_title(f'loop {i + 1}: |S(jw)|, the other loop{"s" if n > 2 else ""} closed')
             ax.set_xlabel('w (rad/s)')
             ax.legend(fontsize=8, loc='best')
             ax.grid(alpha=0.3, which='both')
@@ -285,9 +303,18 @@ def tune(args) -> int:
     """The command without its error handling (exceptions propagate)."""
     models, data = read_model(args.model)
     preset, source = _preset(args)
-    pairing = preset.get('pairing', ((0, 0), (1, 1)))
+    n = len(preset['gains'])
+    size = tuning.model_size(models)
+    if size != n:
+        raise TuneUsageError(f'{args.model}: the model has {size} outputs, the loops ({source}) are {n}: '
+                             f'the design needs one loop per output')
+    pairing = preset.get('pairing') or tuple((i, i) for i in range(n))
     loops = tuning.LoopSettings.from_preset(preset, u_operating=_u_operating(args, data, pairing))
-    amplitudes = args.steps or tuple(a if a else 1.0 for a in preset.get('loop_steps', (1.0, 1.0)))
+    if args.steps is not None and len(args.steps) != n:
+        raise TuneUsageError(f'--steps needs {n} values (one per loop); got {len(args.steps)}')
+    if np.ndim(args.ms_max) == 1 and len(args.ms_max) != n:
+        raise TuneUsageError(f'--ms-max needs one value or {n} (one per loop); got {len(args.ms_max)}')
+    amplitudes = args.steps or tuple(a if a else 1.0 for a in preset.get('loop_steps', (1.0,) * n))
     steps = tuning.StepSequence(amplitudes, args.segment) if args.segment else None
     options = tuning.DesignOptions(ms_max=args.ms_max, overshoot_max=args.overshoot_max,
                                    setpoint_weights=args.setpoint_weights,
@@ -295,7 +322,7 @@ def tune(args) -> int:
                                    amplitudes=amplitudes, seed=args.seed, maxiter=args.maxiter)
     result = tuning.design(models, loops, options)
     print(f'# {args.model}')
-    for name in tuning.ELEMENTS:
+    for name in tuning.element_names(size):
         print(models[name].format(name))
     print(report(result, source, loops))
     if args.json:

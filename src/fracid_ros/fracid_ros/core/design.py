@@ -473,7 +473,10 @@ def design(models, loops: LoopSettings, options: DesignOptions | None = None,
     x_seed = problem.x_of(seed_pids)
     problem.scale = 1.0
     f_seed = float(problem(x_seed))
-    problem.scale = f_seed if math.isfinite(f_seed) and f_seed < 100 else 1.0
+    # The seed's value scales the criterion to about 1, below the 100 + violation of the candidates
+    # that are not simulated; a seed of a large IAE (the column's loop 3: over 200) must be scaled
+    # too, or every simulated candidate would cost more than one far beyond the Ms limit.
+    problem.scale = f_seed if math.isfinite(f_seed) and f_seed < 1e3 else 1.0
     dim = problem.dim
     pop = int(options.popsize) * dim
     sampler = __import__('scipy.stats', fromlist=['qmc']).qmc.LatinHypercube(d=dim, seed=options.seed)

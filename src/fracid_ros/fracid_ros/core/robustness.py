@@ -359,7 +359,7 @@ def _robustness_n(models, loops: LoopSettings, data: FrequencyData, refine: bool
         peak, w_peak = float(si[k]), float(data.w[k])
         if refine and 0 < k < len(data.w) - 1:
             def neg(logw, i=i):
-                w = np.exp(logw)
+                w = np.atleast_1d(np.exp(logw))
                 g = _point_response(models, loops.pairing, h, w)
                 cw = np.stack([pid_frequency_response(p, w, h)[None] for p in loops.pids])
                 return -float(loop_sensitivities(g, cw)[0][i, 0, 0])
