@@ -6,7 +6,8 @@ the diagonal twice as strong; time constants 1-8 s; orders 0.7-1.2; dead times 0
 loops at 0.3-0.6 of the own path's gain, setpoints stepped at 2 s, relays of distinct heights
 (0.1-0.3) from t0 = 60 s, a 120 s window at 0.1 s, no noise.  ``--column`` also runs the
 Ogunnaike-Ray column (``or3``, its g33 with a zero) and its variant with g33 a first-order lag,
-under relay_pid's ``OR3`` preset.  Printed per record: the fit time, the verdict, the worst e_f
+under relay_pid's ``OR3`` preset, and the published column again with g33 fitted as a lag pair
+(``lag_pairs=('g33',)``) under the single pole and under ``auto``.  Printed per record: the fit time, the verdict, the worst e_f
 over the n^2 elements; per n: how many records are ok, how many ok ones are within 1 %, how
 many worse than 10 % are ok (none should be), and the median fit time per output against the
 TITO records' in the same run.
@@ -80,9 +81,9 @@ def errors(result, elements) -> list:
     return [frequency_error(result.models[f'g{i + 1}{j + 1}'], elements[i][j]) for i in range(n) for j in range(n)]
 
 
-def run_one(name, elements, record, structure='fo1') -> dict:
+def run_one(name, elements, record, structure='fo1', lag_pairs=()) -> dict:
     started = time.perf_counter()
-    result = identify(record, structure=structure)
+    result = identify(record, structure=structure, lag_pairs=lag_pairs)
     elapsed = time.perf_counter() - started
     e = errors(result, elements)
     row = {'case': name, 'n': len(elements), 'seconds': elapsed, 'ok': result.ok, 'worst_e_f': max(e),
@@ -108,6 +109,9 @@ def main() -> None:
         for first_order in (True, False):
             elements, record = column(first_order)
             rows.append(run_one('or3 fo g33' if first_order else 'or3', elements, record))
+        # the published g33 (a lead-lag) as two lags in parallel, under the default structure too
+        for structure in ('fo1', 'auto'):
+            rows.append(run_one(f'or3 pair {structure}', elements, record, structure, lag_pairs=('g33',)))
     print()
     per_output = {}
     for n in args.sizes:

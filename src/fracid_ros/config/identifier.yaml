@@ -19,5 +19,6 @@
     local_starts: 8        # candidate pairs refined by local least squares
     seed: 0                # seed of the global search
     restarts: 0            # independent searches again for an output left unexplained (each about one search)
+    lag_pairs: []          # elements fitted as two fractional lags in parallel (a zero), e.g. [g33]
     noise_model: auto      # auto: refit through an AR model of coloured residuals where that explains as well; off
     fit_process: true      # each fit in a child process (its own interpreter and core); false: in the worker thread

@@ -143,6 +143,9 @@ def _identification_arguments(p: argparse.ArgumentParser) -> None:
                         '(default: ise, the maximum-likelihood choice for white measurement noise)')
     g.add_argument('--fixed-delay', type=_fixed_delay, action='append', default=[], metavar='gIJ=S',
                    help='hold a delay fixed, e.g. --fixed-delay g21=7 (repeatable)')
+    g.add_argument('--lag-pair', action='append', default=[], metavar='gIJ', dest='lag_pairs',
+                   help='fit this element as two fractional lags in parallel with one delay (an element '
+                        'with a zero, such as a lead-lag), e.g. --lag-pair g33 (repeatable)')
     g.add_argument('--order-bounds', type=_pair, metavar='LO,HI', help='fractional order bounds (default 0.3,1.6)')
     g.add_argument('--delay-bounds', type=_pair, metavar='LO,HI', help='delay bounds in s (default 0,window/4)')
     g.add_argument('--tau-bounds', type=_pair, metavar='LO,HI', help='time-constant bounds in s')
@@ -325,7 +328,8 @@ def options_from_args(args: argparse.Namespace, **overrides) -> IdentificationOp
         'structure', 'samples', 'window', 'start', 'criterion', 'transient', 'rest_before', 'steady_window',
         'candidates', 'local_starts', 'seed', 'restarts', 'noise_model') if getattr(args, name, None) is not None}
     given.update(overrides)
-    return IdentificationOptions(bounds=Bounds(**bounds), fixed_delays=dict(args.fixed_delay), **given)
+    return IdentificationOptions(bounds=Bounds(**bounds), fixed_delays=dict(args.fixed_delay),
+                                 lag_pairs=tuple(getattr(args, 'lag_pairs', None) or ()), **given)
 
 
 def _topics(args: argparse.Namespace) -> dict:

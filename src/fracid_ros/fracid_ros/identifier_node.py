@@ -159,6 +159,9 @@ SETTINGS = {
     'restarts': _s(_INTEGER, 0, 'independent searches from other starts for an output whose fit '
                    'leaves more of the relay window unexplained than the noise (each costs about one '
                    'search)', 0, 16),
+    'lag_pairs': _s(_STRING_ARRAY, None, 'elements fitted as two fractional lags in parallel with one delay '
+                    '(an element with a zero, such as a lead-lag), e.g. [g33]; empty = none',
+                    constraints='element names gij of the record\'s loops, each once, or empty'),
     'noise_model': _s(_STRING, 'auto', 'auto: refit an output by prediction error through an autoregressive '
                       'model of its coloured residuals where that explains the record as well; off: output '
                       'error only', constraints='auto or off'),
@@ -206,7 +209,8 @@ def options_from_parameters(values):
             criterion=v['criterion'], transient=v['transient'], bounds=Bounds(**bounds),
             rest_before=tuple(v['rest_before']) if v['rest_before'] is not None and len(v['rest_before']) else None,
             candidates=v['candidates'] or None, local_starts=v['local_starts'], seed=v['seed'],
-            restarts=v['restarts'], noise_model=v['noise_model'])
+            restarts=v['restarts'], noise_model=v['noise_model'],
+            lag_pairs=tuple(v['lag_pairs']) if v['lag_pairs'] is not None else ())
     except TypeError as exc:
         raise ValueError(str(exc)) from None
 

@@ -53,6 +53,7 @@ from fracid_ros.core.errors import IdentificationError
 from fracid_ros.core.haar import check_resolution
 from fracid_ros.core.preparation import prepare
 from fracid_ros.core.preparation import Problem
+from fracid_ros.core.models import FractionalModel
 from fracid_ros.core.problem import Bounds
 from fracid_ros.core.problem import criterion_weights
 from fracid_ros.core.problem import OutputProblem
@@ -66,6 +67,9 @@ from fracid_ros.core.solver import hop_basins
 from fracid_ros.core.solver import refine
 from fracid_ros.core.statistics import band_frequencies
 from fracid_ros.core.statistics import band_radius
+from fracid_ros.core.statistics import band_radius_of
+from fracid_ros.core.statistics import gain_columns
+from fracid_ros.core.statistics import path_label
 from fracid_ros.core.statistics import EXACT_FIT_PERCENT
 from fracid_ros.core.statistics import noise_autoregression
 from fracid_ros.core.statistics import noise_floor
@@ -104,6 +108,11 @@ AGREEMENT_MARGIN = 0.25             # the record fit may leave this much more of
 NOISE_MODEL_ORDER = 4               # autoregressive noise model's order, at most
 COLOURED_GAIN = 1.2                 # residual variance over the noise model's innovation variance: coloured above
 NOISE_MODEL_PASSES = 3              # noise model estimated and the fit refitted through it, at most
+
+
+def _is_element_name(name) -> bool:
+    return (isinstance(name, str) and len(name) == 3 and name[0] == 'g' and name[1] in '123456789'
+            and name[2] in '123456789')
 
 
 @dataclass(frozen=True)
@@ -158,6 +167,19 @@ class IdentificationOptions:
         it explains both the fitted rows and the relay window better.  0 (the default): none.
         Each costs about one more search of that output, and on a plant that the model class
         cannot explain (the nonlinear TRMS) every one ends in the same minimum.
+    lag_pairs : tuple of str
+        Elements (``'g33'``) fitted as two fractional lags in parallel with one dead time,
+
+        .. math::
+
+            g(s) = \\Bigl(\\frac{K_1}{\\tau_1^{l_1} s^{l_1} + 1} + \\frac{K_2}{\\tau_2^{l_2} s^{l_2} + 1}\\Bigr)
+                e^{-Ls},
+
+        whatever ``structure`` says for the other paths: an element with a zero (a lead-lag,
+        the inverse response of a column's composition, a sum of two transport paths), which
+        neither pole structure holds.  In the joint fit the pair is two paths driven by the
+        same input, sharing one delay; the model is their sum as one ratio
+        (:meth:`FractionalModel.lag_pair`).
 
     """
 
@@ -177,8 +199,19 @@ class IdentificationOptions:
     seed: int = 0
     restarts: int = 0
     noise_model: str = 'auto'
+    lag_pairs: tuple = ()
 
     def __post_init__(self) -> None:
+        if isinstance(self.lag_pairs, str):
+            object.__setattr__(self, 'lag_pairs', tuple(v for v in self.lag_pairs.replace(',', ' ').split() if v))
+        pairs = tuple(self.lag_pairs)
+        for name in pairs:
+            if not _is_element_name(name):
+                raise ValueError(f'lag_pairs names an unknown element {name!r}; expected element names such as '
+                                 f'g11 or g33 (gij, i and j from 1 to the number of loops)')
+        if len(set(pairs)) != len(pairs):
+            raise ValueError(f'lag_pairs names an element twice: {pairs!r}')
+        object.__setattr__(self, 'lag_pairs', pairs)
         if self.noise_model not in NOISE_MODELS:
             raise ValueError(f'noise_model must be one of {", ".join(NOISE_MODELS)}; got {self.noise_model!r}')
         if self.structure not in STRUCTURES:
@@ -201,8 +234,7 @@ class IdentificationOptions:
                                  f'y1..yc for c loops); got {self.rest_before!r}')
             object.__setattr__(self, 'rest_before', values)
         for name, value in self.fixed_delays.items():
-            if not (isinstance(name, str) and len(name) == 3 and name[0] == 'g' and name[1] in '123456789'
-                    and name[2] in '123456789'):
+            if not _is_element_name(name):
                 raise ValueError(f'fixed_delays names an unknown element {name!r}; expected one of {ELEMENTS} '
                                  f'(gij, i and j from 1 to the number of loops)')
             if not (math.isfinite(value) and value >= 0):
@@ -292,8 +324,12 @@ class IdentificationResult:
 
     def band_radius(self, element: str, w) -> np.ndarray:
         """The 95 % radius of ``element``'s frequency response at ``w`` (rad/s)."""
-        path, gain, theta, cov = self.covariances[element]
-        return band_radius(path, gain, theta, cov, np.atleast_1d(np.asarray(w, dtype=float)))
+        entry = self.covariances[element]
+        w = np.atleast_1d(np.asarray(w, dtype=float))
+        if len(entry) == 3:                  # a lag pair: (model of the parameters, parameters, covariance)
+            return band_radius_of(*entry, w)
+        path, gain, theta, cov = entry
+        return band_radius(path, gain, theta, cov, w)
 
     def to_json(self) -> dict:
         """The model JSON of ``docs/interfaces.md`` plus ``uncertainty`` and ``diagnostics`` (non-finite as null)."""
@@ -384,17 +420,34 @@ def _path_structures(structure: str, n: int = 2) -> tuple:
     return (parts[0],) * n if len(parts) == 1 else tuple(parts)
 
 
+def _lag_pair_paths(options: IdentificationOptions, i: int, channels: int) -> list:
+    """The paths of output i fitted as a pair of lags (:attr:`IdentificationOptions.lag_pairs`), 0-based."""
+    return [j for j in range(channels) if f'g{i + 1}{j + 1}' in options.lag_pairs]
+
+
 def _output_problem(data: Problem, i: int, structure: str, options: IdentificationOptions, tau_box, delay_box):
     rows = data.rows(i)
     rows.weight = criterion_weights(rows.segment, options.criterion)
-    paths = [PathStructure(kind, options.bounds, options.fixed_delays.get(f'g{i + 1}{j + 1}'), tau_box, delay_box)
-             for j, kind in enumerate(_path_structures(structure, data.inputs_fine.shape[1]))]
+    channels = data.inputs_fine.shape[1]
+    pairs = _lag_pair_paths(options, i, channels)
+    kinds = ['fo1' if j in pairs else kind for j, kind in enumerate(_path_structures(structure, channels))]
+    delays = [options.fixed_delays.get(f'g{i + 1}{j + 1}') for j in range(channels)]
+    paths = [PathStructure(kind, options.bounds, delay, tau_box, delay_box) for kind, delay in zip(kinds, delays)]
+    # The second lag of each pair: one more path on the same input, after the n element paths,
+    # its delay the first lag's (or the same fixed delay).
+    paths += [PathStructure('fo1', options.bounds, delays[j], tau_box, delay_box) for j in pairs]
+    tied = {channels + k: j for k, j in enumerate(pairs)}
+    inputs = data.inputs_fine
     static = None
     if data.static is not None:
         du, dy, count, segment = data.static
         # the weight of `count` samples at the criterion's full weight (1 at a segment's end)
         static = (du, dy[:, i], np.sqrt(count), segment)
-    return OutputProblem(rows, data.inputs_fine, data.h_fine, paths, static, data.levels, data.steps)
+    if pairs:
+        inputs = np.concatenate([inputs, inputs[:, pairs]], axis=1)
+        if static is not None:
+            static = (np.concatenate([static[0], static[0][:, pairs]], axis=1),) + static[1:]
+    return OutputProblem(rows, inputs, data.h_fine, paths, static, data.levels, data.steps, tied=tied)
 
 
 def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by_structure: dict, stage_for):
@@ -404,13 +457,13 @@ def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by
     wanted = ('fo1', 'fo2') if options.structure == 'auto' else (options.structure,)
     n_used = None
     out = {}
-    fo2_seeds = []
+    single = None
     for structure in structures:
         problem = _output_problem(data, i, structure, options, tau_box, delay_box)
         n_used = int(np.count_nonzero(problem.weights))
         seeds = list(seeds_by_structure.get(structure, []))
-        if structure == 'fo2':
-            seeds = fo2_seeds + seeds
+        if structure == 'fo2' and single is not None:
+            seeds = double_pole_seeds(single[1], single[0], problem, tau_box) + seeds
         # The record's relay window is also searched with more weight if the transient swamps
         # it, and a misleading coarse grid makes the search repeat finer; the double pole starts
         # from the single pole's solution, which has had both (on the TRMS, both again for the
@@ -420,11 +473,11 @@ def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by
         fit = fit_output(problem, options, label, seeds=seeds, stage=stage_for(structure), emphasis=emphasis,
                          repeat=first)
         if structure == 'fo1':
-            fo2_seeds = double_pole_seeds(fit['x'], problem.paths, tau_box)
+            single = (problem, fit['x'])
         if structure not in wanted:
             continue
         problem, fit, stats = _refine_until_precise(problem, fit, i, data)
-        p = len(problem.paths) + int(data.levels.sum()) + sum(path.size for path in problem.paths)
+        p = len(problem.paths) + int(data.levels.sum()) + problem.size
         out[structure] = _Candidate(data.kind, structure, problem, fit, stats, _bic(stats['sse'], n_used, p), data)
         exact = stats['fit_percent'] >= EXACT_FIT_PERCENT or stats['relay_rms'] <= EXACT_MARGIN * stats['precision']
         if options.structure == 'auto' and structure == 'fo1' and exact:
@@ -443,16 +496,22 @@ def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by
         parts = {'fo1': out['fo1'].problem.split(out['fo1'].fit['x']),
                  'fo2': out['fo2'].problem.split(out['fo2'].fit['x'])}
         n_paths = len(out['fo1'].problem.paths)
-        for kinds in itertools.product(('fo1', 'fo2'), repeat=n_paths):
-            if len(set(kinds)) == 1:
+        channels = data.inputs_fine.shape[1]
+        pairs = _lag_pair_paths(options, i, channels)
+        free = [j for j in range(channels) if j not in pairs]      # a pair's lags are single poles in both
+        for choice in itertools.product(('fo1', 'fo2'), repeat=len(free)):
+            if len(set(choice)) < 2:
                 continue
+            kinds = ['fo1'] * channels
+            for j, kind in zip(free, choice):
+                kinds[j] = kind
             structure = '/'.join(kinds)
-            seed = np.concatenate([parts[kind][j] for j, kind in enumerate(kinds)])
             problem = _output_problem(data, i, structure, options, tau_box, delay_box)
+            seed = problem.join([parts[kinds[j] if j < channels else 'fo1'][j] for j in range(n_paths)])
             x, cost, converged = refine(problem, seed[None], tolerance=1e-8)
             fit = {'x': x[0], 'cost': float(cost[0]), 'converged': bool(converged[0])}
             problem, fit, stats = _refine_until_precise(problem, fit, i, data)
-            p = n_paths + int(data.levels.sum()) + sum(path.size for path in problem.paths)
+            p = n_paths + int(data.levels.sum()) + problem.size
             out[structure] = _Candidate(data.kind, structure, problem, fit, stats, _bic(stats['sse'], n_used, p), data)
     return out
 
@@ -504,7 +563,7 @@ def _agreement(record_fit: _Candidate, window_fit: _Candidate) -> dict:
     cost_record = record_fit.stats['relay_cost']
     cost_window = window_fit.stats['relay_cost']
     n_rows = max(1, window_fit.stats['relay_rows_used'])
-    p = len(window_fit.problem.paths) + sum(path.size for path in window_fit.problem.paths)
+    p = len(window_fit.problem.paths) + window_fit.problem.size
     n_eff = max(window_fit.stats['n_eff'], p + 1.0)
     allowed = cost_window * max(1.0 + chi2.ppf(AGREEMENT_PROBABILITY, p) / n_eff, 1.0 + AGREEMENT_MARGIN)
     floor = (AGREEMENT_FLOOR * window_fit.stats['relay_signal_rms']) ** 2 * n_rows
@@ -669,7 +728,7 @@ def _whitened(candidate: _Candidate, i: int, options: IdentificationOptions, noi
                        f'{first["residual_variance"] / max(first["variance"], 1e-300):.3g} times the best '
                        f'autoregression\'s innovations, at most {COLOURED_GAIN:g})')
         return candidate, info
-    p = len(candidate.problem.paths) + sum(path.size for path in candidate.problem.paths)
+    p = len(candidate.problem.paths) + candidate.problem.size
     allowed = min(raw_cost(candidate) + chi2.ppf(AGREEMENT_PROBABILITY, p) * first['peak'],
                   (1.0 + AGREEMENT_MARGIN) * raw_cost(candidate))
     info['output_error_cost_ratio'] = raw_cost(best) / max(raw_cost(candidate), 1e-300)
@@ -684,25 +743,55 @@ def _whitened(candidate: _Candidate, i: int, options: IdentificationOptions, noi
     return best, info
 
 
-def _band(candidate: _Candidate, j: int, block_width: float):
-    """Element j of the candidate's output: its model, parameter covariance and 95 % band."""
+def _band(candidate: _Candidate, j: int, block_width: float, second: int | None = None):
+    """
+    Element j of the candidate's output: its model, parameter covariance and 95 % band.
+
+    ``second``: the path of the element's second lag (a lag pair), whose gain and parameters
+    enter the element's model and covariance too.
+    """
     stats = candidate.stats
-    path = candidate.problem.paths[j]
+    problem = candidate.problem
+    path = problem.paths[j]
     q = stats['columns']
-    # the gain of path j is the first of its 1 + size + (q - 1) columns
-    first = sum(1 + p.size + q - 1 for p in candidate.problem.paths[:j])
-    index = list(range(first, first + 1 + path.size))
-    cov = stats['cov'][np.ix_(index, index)]
+    starts = gain_columns(problem, q)
     gain = float(stats['gains'][j])
     theta = stats['params'][j]
-    model = path.model(gain, theta)
-    w, wc = band_frequencies(model, block_width)
-    radius = band_radius(path, gain, theta, cov, w)
+    if second is None:
+        index = list(range(starts[j], starts[j] + 1 + path.size))
+        cov = stats['cov'][np.ix_(index, index)]
+        model = path.model(gain, theta)
+        w, wc = band_frequencies(model, block_width)
+        radius = band_radius(path, gain, theta, cov, w)
+        entry = (path, gain, theta, cov)
+    else:
+        own = [len(problem.own_names(k)) for k in (j, second)]
+        index = [c for k, size in zip((j, second), own) for c in range(starts[k], starts[k] + 1 + size)]
+        cov = stats['cov'][np.ix_(index, index)]
+        other = problem.paths[second]
+        tied = second in problem.tied
+
+        def model_of(p):
+            lead = np.asarray(p[1:1 + own[0]], dtype=float)
+            rest = np.asarray(p[2 + own[0]:], dtype=float)
+            if tied:
+                rest = np.append(rest, lead[path.names.index('delay')])
+            return FractionalModel.parallel(path.model(float(p[0]), lead), other.model(float(p[1 + own[0]]), rest),
+                                            structure='fo1+fo1')
+
+        values = np.concatenate([[gain], theta[:own[0]],
+                                 [float(stats['gains'][second])], stats['params'][second][:own[1]]])
+        model = model_of(values)
+        w, wc = band_frequencies(model, block_width)
+        lower = np.concatenate([[-np.inf], path.lower[:own[0]], [-np.inf], other.lower[:own[1]]])
+        upper = np.concatenate([[np.inf], path.upper[:own[0]], [np.inf], other.upper[:own[1]]])
+        radius = band_radius_of(model_of, values, cov, w, lower, upper)
+        entry = (model_of, values, cov)
     mag = np.abs(model.frequency_response(w))
     relative = radius / np.maximum(mag, 1e-300)
     band = {'frequencies': w, 'radius': radius, 'relative': relative, 'w_c': wc,
             'max_relative': float(np.max(relative)), 'probability': 0.95}
-    return model, (path, gain, theta, cov), band
+    return model, entry, band
 
 
 def identify(record: Record, options: IdentificationOptions | None = None, *,
@@ -793,15 +882,18 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
         if unexplained > NOISE_MARGIN * noise_rms and unexplained > UNEXPLAINED_LIMIT * signal:
             reasons.append(f'{label}: the model leaves {100 * unexplained / signal:.1f} % (RMS) of the relay window '
                            f'unexplained where the record\'s noise is {100 * noise_rms / signal:.2f} %: it misses '
-                           f'part of the response (another structure, a nonlinear plant, a disturbance, or parts '
-                           f'of the record that disagree)'
+                           f'part of the response (another structure, such as an element with a zero: lag_pairs fits '
+                           f'one as two lags in parallel; a nonlinear plant, a disturbance, or parts of the '
+                           f'record that disagree)'
                            + ('' if options.restarts else '; on a linear plant the search may have missed the '
                               'minimum: restarts = 2 searches again from other starts'))
         params = {}
+        pairs = _lag_pair_paths(options, i, channels)
         for j in range(channels):
             name = f'g{i + 1}{j + 1}'
             theta = stats['params'][j]
-            model, cov_entry, band = _band(chosen, j, h)
+            second = channels + pairs.index(j) if j in pairs else None
+            model, cov_entry, band = _band(chosen, j, h, second)
             models[name] = model
             covariances[name] = cov_entry
             uncertainty[name] = band
@@ -809,6 +901,15 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
             path = problem.paths[j]
             at_bound = [n for n, v, lo, hi in zip(path.names, theta, path.lower, path.upper)
                         if min(v - lo, hi - v) < 1e-6 * (hi - lo) and n != 'order_gap']
+            if second is not None:
+                lag2 = problem.paths[second]
+                theta2 = stats['params'][second]
+                readable = lag2.readable(float(stats['gains'][second]), theta2, f'{name}.lag2')
+                readable.pop(f'{name}.lag2.delay', None)
+                params.update(readable)
+                at_bound += [f'lag2.{n}' for n, v, lo, hi in zip(problem.own_names(second), theta2, lag2.lower,
+                                                                   lag2.upper)
+                             if min(v - lo, hi - v) < 1e-6 * (hi - lo)]
             if at_bound:
                 notes.append(f'{name}: {", ".join(at_bound)} at the search bound; widen the bounds '
                              f'or the data may not determine it')
@@ -820,10 +921,12 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
                     f'rad/s; {100 * band["relative"][0]:.0f} % at 0, the static gain): the record does not '
                     f'determine it to {100 * UNCERTAINTY_LIMIT:.0f} %')
         if abs(stats['path_corr']) > PATH_CORRELATION_LIMIT:
-            a, b = stats['path_pair']
-            notes.append(f'{label}: the responses of {"its two" if channels == 2 else "two of its"} paths are '
-                         f'nearly collinear (corr {stats["path_corr"]:.3f}); g{i + 1}{a + 1} and g{i + 1}{b + 1} are '
-                         f'hard to separate from this record: make the two relay excitations differ')
+            a, b = (path_label(problem, i, k) for k in stats['path_pair'])
+            same = b == f'{a}.lag2'
+            notes.append(f'{label}: the responses of {"its two" if len(problem.paths) == 2 else "two of its"} paths '
+                         f'are nearly collinear (corr {stats["path_corr"]:.3f}); {a} and {b} are hard to separate '
+                         f'from this record: ' + ('the two lags of the pair are alike (one lag may be enough)'
+                                                  if same else 'make the two relay excitations differ'))
         q, q_limit = stats['whiteness']
         if q > q_limit and stats['fit_percent'] < EXACT_FIT_PERCENT:
             notes.append(f'{label}: the residuals are not white (Ljung-Box Q = {q:.0f} > {q_limit:.0f}): '

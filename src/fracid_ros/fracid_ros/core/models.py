@@ -125,6 +125,46 @@ class FractionalModel:
         return cls((b0,), (0.0,), (a2, a1, a0), (l2, l1, 0.0), delay, structure='fo2')
 
     @classmethod
+    def parallel(cls, first: 'FractionalModel', second: 'FractionalModel', structure: str = 'general') -> 'FractionalModel':
+        r"""
+        The sum of two models with the same delay as one ratio: :math:`(N_1 D_2 + N_2 D_1) / (D_1 D_2)\, e^{-Ls}`.
+
+        Terms of equal order (to 1e-12) are merged, terms whose coefficients cancel dropped.
+        Two fractional lags in parallel, :math:`K_1 / (\tau_1^{l_1} s^{l_1} + 1) + K_2 /
+        (\tau_2^{l_2} s^{l_2} + 1)`, give a numerator of orders :math:`l_1` and :math:`l_2` (a
+        zero) over a denominator of orders :math:`l_1 + l_2`, :math:`l_1`, :math:`l_2`, 0.
+        """
+        if abs(first.delay - second.delay) > 1e-12 * max(1.0, first.delay):
+            raise InvalidModelError(f'parallel models must share their delay; got {first.delay} and {second.delay}')
+
+        def product(a, b):
+            return [(ca * cb, oa + ob) for ca, oa in a for cb, ob in b]
+
+        def terms(coefficients, orders):
+            return list(zip(coefficients, orders))
+
+        def collect(pairs):
+            merged = {}
+            for c, o in pairs:
+                key = next((k for k in merged if abs(k - o) <= 1e-12 * max(1.0, abs(o))), o)
+                merged[key] = merged.get(key, 0.0) + c
+            kept = sorted(((o, c) for o, c in merged.items() if c != 0.0), reverse=True)
+            return tuple(c for _, c in kept) or (0.0,), tuple(o for o, _ in kept) or (0.0,)
+
+        n1, d1 = terms(first.num_coefficients, first.num_orders), terms(first.den_coefficients, first.den_orders)
+        n2, d2 = terms(second.num_coefficients, second.num_orders), terms(second.den_coefficients, second.den_orders)
+        num = collect(product(n1, d2) + product(n2, d1))
+        den = collect(product(d1, d2))
+        return cls(num[0], num[1], den[0], den[1], first.delay, structure=structure)
+
+    @classmethod
+    def lag_pair(cls, k1: float, a1: float, l1: float, k2: float, a2: float, l2: float,
+                 delay: float = 0.0) -> 'FractionalModel':
+        r"""Two fractional lags in parallel, :math:`(K_1 / (a_1 s^{l_1} + 1) + K_2 / (a_2 s^{l_2} + 1))\, e^{-Ls}`."""
+        return cls.parallel(cls.single_pole(k1, a1, l1, 1.0, delay), cls.single_pole(k2, a2, l2, 1.0, delay),
+                            structure='fo1+fo1')
+
+    @classmethod
     def from_dict(cls, data: dict) -> 'FractionalModel':
         """Build from the model JSON's element object (see ``docs/interfaces.md``)."""
         try:

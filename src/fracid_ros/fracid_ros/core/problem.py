@@ -294,11 +294,14 @@ class OutputProblem:
     """
 
     def __init__(self, rows: SampleRows, inputs_fine, h_fine, paths, static=None, levels=None,
-                 steps=None, whitening=None) -> None:
+                 steps=None, whitening=None, tied=None) -> None:
         # static: optional (du (r, n), dy (r,), weights (r,), segment (r,)): r more rows, one per
         # steady state, whose unit-gain responses are du (G(0) of a unit-gain path is 1)
         # whitening: optional AR coefficients (a_1, ..., a_p) of the noise on the sample rows
         # (the criterion's prediction errors, :meth:`whiten`); None: white noise (output error)
+        # tied: optional {path: leader}: the path is the second lag of the leader's element (two
+        # lags in parallel on one input), and its delay is the leader's: the joint vector holds
+        # it once, in the leader's part (a fixed delay: the same on both)
         segments, _, grid = inputs_fine.shape
         self.rows = rows
         self._i0, self._i1, self._frac, inside = rows.gather(h_fine, grid)
@@ -328,6 +331,8 @@ class OutputProblem:
         self.inputs = inputs_fine                          # (S, n, grid): one input per path
         self.h = h_fine
         self.paths = paths                                 # n PathStructure, path j driven by input j
+        self.tied = self._check_tied(paths, tied)
+        self._slots = self._parameter_slots()
         self.segments, self.m_fine = segments, grid
         self.blocks = len(rows)
         self.evaluations = 0
@@ -546,7 +551,7 @@ class OutputProblem:
     def whitened(self, coefficients) -> 'OutputProblem':
         """The same problem with the noise of its sample rows an autoregression (:meth:`_filter`); None: white."""
         return OutputProblem(self.rows, self.inputs, self.h, self.paths, self.static, self.levels, self.steps,
-                             coefficients)
+                             coefficients, self.tied)
 
     def gains(self, *responses: np.ndarray) -> np.ndarray:
         """Weighted least-squares gains for batches of responses, one batch per path: shape (p, n)."""
@@ -633,7 +638,8 @@ class OutputProblem:
         if factor <= 1:
             if free_levels:
                 return self
-            return OutputProblem(self.rows, self.inputs, self.h, self.paths, self.static, levels)   # no steps
+            return OutputProblem(self.rows, self.inputs, self.h, self.paths, self.static, levels,   # no steps
+                                 tied=self.tied)
         grid = -(-self.m_fine // factor) * factor
         inputs = np.zeros((self.segments, len(self.paths), grid))
         inputs[:, :, :self.m_fine] = self.inputs
@@ -660,7 +666,7 @@ class OutputProblem:
         static = None if self.static is None else (self.static[0], self.static[1],
                                                    self.static[2] / math.sqrt(factor), self.static[3])
         steps = self.steps if free_levels else None
-        return OutputProblem(rows, inputs, self.h * factor, self.paths, static, levels, steps)
+        return OutputProblem(rows, inputs, self.h * factor, self.paths, static, levels, steps, tied=self.tied)
 
     def emphasised(self, rows: np.ndarray, share: float) -> 'OutputProblem | None':
         """
@@ -681,23 +687,74 @@ class OutputProblem:
         weight = np.where(mask, self.rows.weight * boost, self.rows.weight)
         rows_up = SampleRows(self.rows.segment, self.rows.time, self.rows.value, weight)
         return OutputProblem(rows_up, self.inputs, self.h, self.paths, self.static, self.levels, self.steps,
-                             self.whitening)
+                             self.whitening, self.tied)
 
     def refined(self, factor: int) -> 'OutputProblem':
         """The same problem on a grid ``factor`` times finer: the held inputs repeated, the same rows."""
         inputs = np.repeat(self.inputs, factor, axis=-1)
         return OutputProblem(self.rows, inputs, self.h / factor, self.paths, self.static, self.levels, self.steps,
-                             self.whitening)
+                             self.whitening, self.tied)
+
+    @staticmethod
+    def _check_tied(paths, tied) -> dict:
+        tied = {int(j): int(k) for j, k in (tied or {}).items()}
+        for j, k in tied.items():
+            if not (0 <= j < len(paths) and 0 <= k < len(paths)) or j == k or k in tied:
+                raise ValueError(f'tied must map a path to another, untied path of the {len(paths)}; got {tied!r}')
+            if ('delay' in paths[j].names) != ('delay' in paths[k].names) or paths[j].fixed_delay != paths[k].fixed_delay:
+                raise ValueError(f'paths {j} and {k} are tied by their delay, which both must have free or fixed alike')
+        return tied
+
+    def _parameter_slots(self) -> list:
+        """For each path, the index in the joint vector of each of its parameters (a tied delay: the leader's)."""
+        slots, at = [], 0
+        for j, path in enumerate(self.paths):
+            own = [n for n in path.names if not (j in self.tied and n == 'delay')]
+            index = dict(zip(own, range(at, at + len(own))))
+            at += len(own)
+            slots.append(index)
+        out = []
+        for j, path in enumerate(self.paths):
+            leader = self.tied.get(j)
+            out.append(np.array([slots[leader]['delay'] if leader is not None and n == 'delay' else slots[j][n]
+                                 for n in path.names], dtype=int))
+        return out
+
+    def slots(self, j: int) -> np.ndarray:
+        """Where each parameter of path j sits in the joint vector (a tied delay: in its leader's part)."""
+        return self._slots[j]
+
+    def own_names(self, j: int) -> tuple:
+        """The names of path j's parameters that the joint vector holds in its part (a tied delay is not)."""
+        return tuple(n for n in self.paths[j].names if not (j in self.tied and n == 'delay'))
+
+    @property
+    def size(self) -> int:
+        """Length of the joint parameter vector."""
+        return int(self.offsets[-1])
 
     @property
     def offsets(self) -> np.ndarray:
-        """Where each path's parameters start in the joint vector (n + 1 entries, the last its size)."""
-        return np.concatenate([[0], np.cumsum([p.size for p in self.paths])])
+        """Where each path's own parameters start in the joint vector (n + 1 entries, the last its size)."""
+        return np.concatenate([[0], np.cumsum([len(self.own_names(j)) for j in range(len(self.paths))])])
 
     def split(self, x: np.ndarray) -> tuple:
-        """The joint parameters ``x`` (..., size) cut into the n paths' parts."""
-        o = self.offsets
-        return tuple(x[..., o[j]:o[j + 1]] for j in range(len(self.paths)))
+        """The joint parameters ``x`` (..., size) as the n paths' full parameter vectors (a tied delay repeated)."""
+        return tuple(x[..., self._slots[j]] for j in range(len(self.paths)))
+
+    def join(self, parts) -> np.ndarray:
+        """The joint vector of the paths' full parameter vectors (inverse of :meth:`split`; a tied path's delay dropped)."""
+        parts = [np.asarray(p, dtype=float) for p in parts]
+        lead = np.broadcast_shapes(*[p.shape[:-1] for p in parts])
+        x = np.empty(lead + (self.size,))
+        order = sorted(range(len(self.paths)), key=lambda j: j not in self.tied)
+        for j in order:                                   # the leaders' delays written last
+            x[..., self._slots[j]] = parts[j]
+        return x
+
+    def scatter(self, local: np.ndarray, j: int, out: np.ndarray) -> None:
+        """Add path j's parameter derivatives ``local`` (..., size_j, R) into ``out`` (..., size, R) in place."""
+        out[..., self._slots[j], :] += local
 
     def residuals_of(self, *responses: np.ndarray) -> np.ndarray:
         """Weighted residuals of batches of responses (one per path), the gains and levels projected out."""
@@ -720,13 +777,17 @@ class OutputProblem:
 
     def feasible(self, x: np.ndarray) -> np.ndarray:
         """Parameters of every path made feasible (:meth:`PathStructure.feasible`)."""
-        return np.concatenate([p.feasible(part) for p, part in zip(self.paths, self.split(x))], axis=-1)
+        return self.join([p.feasible(part) for p, part in zip(self.paths, self.split(x))])
 
     def lower(self) -> np.ndarray:
-        return np.concatenate([p.lower for p in self.paths])
+        return self.join([p.lower for p in self.paths])
 
     def upper(self) -> np.ndarray:
-        return np.concatenate([p.upper for p in self.paths])
+        return self.join([p.upper for p in self.paths])
+
+    def names(self) -> tuple:
+        """The joint vector's parameter names, path by path."""
+        return tuple(n for j in range(len(self.paths)) for n in self.own_names(j))
 
 
 def solve_batch(gram: np.ndarray, rhs: np.ndarray) -> np.ndarray:

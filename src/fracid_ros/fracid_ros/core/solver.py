@@ -34,7 +34,7 @@ from fracid_ros.core.problem import solve_batch
 
 
 def fd_steps(problem: OutputProblem) -> np.ndarray:
-    names = [name for path in problem.paths for name in path.names]
+    names = problem.names()
     return np.array([problem.h * 1e-3 if n == 'delay' else 1e-6 for n in names])
 
 
@@ -65,8 +65,15 @@ def _residuals_and_jacobian(problem: OutputProblem, x: np.ndarray) -> tuple:
         a = problem.weighted(np.concatenate([c for c, _ in evaluated], axis=1))            # (s, C, R)
         k, res = problem.linear_fit(a)
         kk = np.nan_to_num(k)
-        cols = -problem.weighted(np.concatenate([np.einsum('sc,sckr->skr', kk[:, j * q:(j + 1) * q], d)
-                                                 for j, (_, d) in enumerate(evaluated)], axis=1))   # (s, n, R)
+        local = [np.einsum('sc,sckr->skr', kk[:, j * q:(j + 1) * q], d) for j, (_, d) in enumerate(evaluated)]
+        if problem.tied:
+            # a tied delay moves both its paths' columns: their derivatives add in the leader's slot
+            joint = np.zeros(local[0].shape[:1] + (problem.size,) + local[0].shape[2:])
+            for j, block in enumerate(local):
+                problem.scatter(block, j, joint)
+        else:
+            joint = np.concatenate(local, axis=1)
+        cols = -problem.weighted(joint)                                                   # (s, n, R)
         gram = a @ np.swapaxes(a, 1, 2)
         reg = 1e-13 * np.maximum(np.einsum('sii->si', gram), 1e-300)[:, :, None] * np.eye(a.shape[1])
         rhs = a @ np.swapaxes(cols, 1, 2)
@@ -349,10 +356,9 @@ def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage
             else:
                 screened = coarse.conditional_costs(responses[j][ok[j]], fixed)
             cands = thetas[j][ok[j]][np.argsort(screened)[:RESCREEN_STARTS]]
-            batch = np.repeat(x[best][None], len(cands), 0)
-            o = coarse.offsets
-            batch[:, o[j]:o[j + 1]] = cands
-            fresh.append(batch)
+            parts = [np.repeat(part[None], len(cands), 0) for part in own]
+            parts[j] = cands
+            fresh.append(coarse.join(parts))
         if not fresh:
             break
         xr, cr, _ = batched_levenberg_marquardt(coarse, np.vstack(fresh), iterations=COARSE_ITERATIONS, tolerance=1e-6)
@@ -392,7 +398,7 @@ def _pair_starts(coarse: OutputProblem, thetas: list, responses: list, ok: list,
             continue
         used1.add(a)
         used2.add(b)
-        starts.append(np.concatenate([thetas[0][a], thetas[1][b]]))
+        starts.append(coarse.join([thetas[0][a], thetas[1][b]]))
     return starts
 
 
@@ -462,7 +468,7 @@ def _greedy_starts(coarse: OutputProblem, thetas: list, responses: list, ok: lis
         if math.isfinite(cost) and key not in completed:
             completed[key] = cost
     for key in sorted(completed, key=completed.get)[:count]:
-        starts.append(np.concatenate([thetas[j][key[j]] for j in range(n)]))
+        starts.append(coarse.join([thetas[j][key[j]] for j in range(n)]))
     return starts
 
 
@@ -551,20 +557,22 @@ def _cost(problem: OutputProblem, x: np.ndarray) -> float:
     return float(batched_levenberg_marquardt(problem, x[None], iterations=0)[1][0])
 
 
-def double_pole_seeds(x: np.ndarray, paths: list, tau_box: tuple) -> list:
+def double_pole_seeds(x: np.ndarray, source: OutputProblem, target: OutputProblem, tau_box: tuple) -> list:
     r"""
-    Embed a single-pole solution in the double-pole parameters, two ways per path.
+    Embed a single-pole solution of ``source`` in the double-pole parameters of ``target``, two ways per path.
 
     :math:`\tau^l s^l + 1` is the double pole with :math:`\tau_1 = \tau`, :math:`l_1 = l` and a
     second term :math:`(\tau_2 s)^{l_2}` as small as the box allows, or with the single pole as
-    the highest term and a small lower one; the 2^n combinations of the n paths are returned.
+    the highest term and a small lower one; the combinations over the paths are returned.  A
+    path that is a single pole in ``target`` too (a lag of a pair) keeps its parameters.
     """
-    offsets = np.concatenate([[0], np.cumsum([p.size for p in paths])])
     per_path = []
-    for j in range(len(paths)):
-        theta = x[offsets[j]:offsets[j + 1]]
+    for j, theta in enumerate(source.split(x)):
+        if target.paths[j].structure != 'fo2':
+            per_path.append([[float(v) for v in theta]])
+            continue
         log_tau, order = float(theta[0]), float(theta[1])
-        tail = [] if paths[j].fixed_delay is not None else [float(theta[2])]
+        tail = [] if source.paths[j].fixed_delay is not None else [float(theta[2])]
         # the small term a few times inside the box, not on its bound, so the fit can grow it
         low = max(math.log(tau_box[0]) + 0.5, log_tau - 2.0)
         gap = 0.5 * order if order > 0.6 else 0.3
@@ -572,4 +580,4 @@ def double_pole_seeds(x: np.ndarray, paths: list, tau_box: tuple) -> list:
             [log_tau, low, order, 1.0] + tail,                       # tau1 s^l1 leads
             [low, log_tau, max(0.3, order - gap), gap] + tail,        # tau2 s^l2 leads
         ])
-    return [np.array(sum(combination, [])) for combination in itertools.product(*per_path)]
+    return [target.join([np.array(part) for part in combination]) for combination in itertools.product(*per_path)]

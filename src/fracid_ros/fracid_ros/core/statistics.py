@@ -265,7 +265,7 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
             if abs(corr) > abs(path_corr) or (j, m) == (0, 1):
                 path_corr, path_pair = corr, (j, m)
     # the gain of path j is the first of its 1 + size_j + (q - 1) columns
-    starts = np.concatenate([[0], np.cumsum([1 + p.size + q - 1 for p in problem.paths])])[:-1]
+    starts = gain_columns(problem, q)
     se_k = tuple(se[s] for s in starts)
     gain_rel = tuple(float(s / abs(kk)) if kk != 0 else math.inf for s, kk in zip(se_k, k))
     y_dev = problem.target[mask]
@@ -279,8 +279,8 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
     lb_q, lb_limit = ljung_box(relay_resid, first_lag=1)
     names = []
     for j in range(n_paths):
-        prefix = f'g{output_index + 1}{j + 1}'
-        names += [f'{prefix}.gain'] + [f'{prefix}.{n}' for n in problem.paths[j].names] \
+        prefix = path_label(problem, output_index, j)
+        names += [f'{prefix}.gain'] + [f'{prefix}.{n}' for n in problem.own_names(j)] \
             + [f'{prefix}.input_level_{s}' for s in range(q - 1)]
     return {
         'gains': k, 'levels': levels, 'yhat': yhat, 'se': dict(zip(names, map(float, se))), 'cov': cov,
@@ -292,6 +292,18 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
         'relay_rows_used': int(relay_mask.sum()), 'precision': precision, 'systematic': floor, 'columns': q,
         'input_levels': tuple(c[1:] for c in per_path),
     }
+
+
+def gain_columns(problem: OutputProblem, q: int) -> np.ndarray:
+    """Where each path's gain sits among the covariance's columns: path by path, its gain, its own parameters, its q - 1 input levels."""
+    sizes = [1 + len(problem.own_names(j)) + q - 1 for j in range(len(problem.paths))]
+    return np.concatenate([[0], np.cumsum(sizes)])[:-1].astype(int)
+
+
+def path_label(problem: OutputProblem, output_index: int, j: int) -> str:
+    """``g{i}{j}`` of path j; the second lag of a pair (a path tied to its element's first) ``g{i}{j}.lag2``."""
+    leader = problem.tied.get(j)
+    return f'g{output_index + 1}{j + 1}' if leader is None else f'g{output_index + 1}{leader + 1}.lag2'
 
 
 def discretisation_error(problem: OutputProblem, x: np.ndarray, gains: np.ndarray) -> float:
@@ -334,6 +346,41 @@ def band_frequencies(model, block_width: float, points: int = BAND_POINTS) -> tu
     return w, wc
 
 
+def band_radius_of(model_of, values: np.ndarray, cov: np.ndarray, w: np.ndarray, lower=None, upper=None) -> np.ndarray:
+    """
+    95 % radius at ``w`` of the frequency response of ``model_of(values)`` from the covariance of ``values``.
+
+    The linearised band of :func:`band_radius` for any parametrisation (a lag pair: both gains
+    and both lags' parameters), the derivatives by forward differences.
+    """
+    w = np.asarray(w, dtype=float)
+    values = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(cov)):
+        return np.full(w.shape, np.inf)
+    upper = np.full(values.shape, np.inf) if upper is None else np.asarray(upper, dtype=float)
+    base = model_of(values).frequency_response(w)
+    cols = []
+    for i in range(values.size):
+        step = 1e-6 * max(1.0, abs(values[i]))
+        hi = values.copy()
+        hi[i] += step
+        if hi[i] > upper[i]:
+            hi[i] -= 2 * step
+            step = -step
+        cols.append((model_of(hi).frequency_response(w) - base) / step)
+    return _radius(np.stack(cols, axis=-1), cov)
+
+
+def _radius(jac: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """95 % radius of a complex response with Jacobian ``jac`` (nw, k) in parameters of covariance ``cov``."""
+    re, im = jac.real, jac.imag
+    c_rr = np.einsum('wi,ij,wj->w', re, cov, re)
+    c_ii = np.einsum('wi,ij,wj->w', im, cov, im)
+    c_ri = np.einsum('wi,ij,wj->w', re, cov, im)
+    lam = 0.5 * (c_rr + c_ii) + np.sqrt(0.25 * (c_rr - c_ii) ** 2 + c_ri ** 2)
+    return np.sqrt(chi2.ppf(BAND_PROBABILITY, 2) * np.clip(lam, 0, None))
+
+
 def band_radius(path, gain: float, theta: np.ndarray, cov: np.ndarray, w: np.ndarray) -> np.ndarray:
     """95 % radius of the frequency response of one path at ``w`` from its (gain, theta) covariance."""
     w = np.asarray(w, dtype=float)
@@ -349,10 +396,4 @@ def band_radius(path, gain: float, theta: np.ndarray, cov: np.ndarray, w: np.nda
             hi[i] -= 2 * step
             step = -step
         cols.append(gain * (path.model(1.0, hi).frequency_response(w) - base) / step)
-    jac = np.stack(cols, axis=-1)                           # (nw, 1 + n)
-    re, im = jac.real, jac.imag
-    c_rr = np.einsum('wi,ij,wj->w', re, cov, re)
-    c_ii = np.einsum('wi,ij,wj->w', im, cov, im)
-    c_ri = np.einsum('wi,ij,wj->w', re, cov, im)
-    lam = 0.5 * (c_rr + c_ii) + np.sqrt(0.25 * (c_rr - c_ii) ** 2 + c_ri ** 2)
-    return np.sqrt(chi2.ppf(BAND_PROBABILITY, 2) * np.clip(lam, 0, None))
+    return _radius(np.stack(cols, axis=-1), cov)              # (nw, 1 + n)
