@@ -383,6 +383,16 @@ class _Problem:
         tt = np.where(np.isfinite(tt_fixed), tt_fixed, rule)
         return {'kp': kp, 'ki': ki, 'kd': kd, 'b': b, 'c': c, 'tf': tf, 'tt': tt}
 
+    def normalised_iae(self, x: np.ndarray) -> float:
+        """:math:`\\sum_i \\mathrm{IAE}_i / |A_i|` of one point, simulated whatever its Ms (inf if it diverges)."""
+        kp, ki, kd = self.gains(np.asarray(x, dtype=float)[:, None])
+        g = self.arrays(kp, ki, kd, *self.weights(np.asarray(x, dtype=float)[:, None]))
+        u, y, _ = self.solver.solve(g)
+        resp = ClosedLoopResponse(np.arange(self.r.shape[1]) * self.h, self.r, y, u, None)
+        a = performance_arrays(resp, self.steps, self.loops)
+        value = float(np.sum(a['iae'][0] / np.abs(np.array(self.steps.amplitudes))))
+        return value if bool(a['finite'][0]) else math.inf
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         if x.ndim == 1:
@@ -473,10 +483,15 @@ def design(models, loops: LoopSettings, options: DesignOptions | None = None,
     x_seed = problem.x_of(seed_pids)
     problem.scale = 1.0
     f_seed = float(problem(x_seed))
-    # The seed's value scales the criterion to about 1, below the 100 + violation of the candidates
-    # that are not simulated; a seed of a large IAE (the column's loop 3: over 200) must be scaled
-    # too, or every simulated candidate would cost more than one far beyond the Ms limit.
-    problem.scale = f_seed if math.isfinite(f_seed) and f_seed < 1e3 else 1.0
+    problem.scale = f_seed if math.isfinite(f_seed) and f_seed < 100 else 1.0
+    if problem.scale == 1.0 and f_seed < 1e3:
+        # Candidates that are not simulated cost 100 + their Ms violation.  A seed of a large IAE
+        # (the column's: over 300) scales the criterion by that IAE, or candidates like it would
+        # cost more than those far beyond the Ms limit; below half of 100 the scale stays 1 (an
+        # unstable seed, 1e3, keeps it too).
+        j_seed = problem.normalised_iae(x_seed)
+        if math.isfinite(j_seed) and j_seed >= 50.0:
+            problem.scale = j_seed
     dim = problem.dim
     pop = int(options.popsize) * dim
     sampler = __import__('scipy.stats', fromlist=['qmc']).qmc.LatinHypercube(d=dim, seed=options.seed)
