@@ -14,6 +14,9 @@ from relay_pid.control import Relay
 from relay_pid.control import relay_pid_controller
 from relay_pid.experiment import run_loops
 from relay_pid.presets import get_preset
+from relay_pid.presets import make_controller
+from relay_pid.relay_analysis import oscillation_metrics
+from relay_pid.relay_analysis import ultimate_from_relay
 from trms_sim.linear import make_plant
 from trms_sim.linear import plant_spec
 
@@ -285,6 +288,44 @@ def test_blt_of_three_loops_meets_six_db_and_luybens_published_column_settings()
     assert sampled.lcm == pytest.approx(6.0, abs=1e-6)
     assert tuning.lcm_max(models, loops.with_pids(sampled.pids)) == pytest.approx(6.0, abs=1e-6)
     assert tuning.robustness(models, loops.with_pids(sampled.pids)).stable
+
+
+def test_relay_ultimate_of_three_loops_is_relay_pid_describing_function_on_the_column_record():
+    preset = get_preset('OR3')
+    loops = tuning.LoopSettings.from_preset(preset)
+    rec = run_loops(make_plant('or3', H), make_controller(preset), preset['duration'], preset['t0'])
+    ours = tuning.relay_ultimate(rec.t, rec.y.T, rec.relay, loops, preset['relay']['height'],
+                                 preset['relay']['sign'], window=preset['window'])
+    win = (rec.t >= rec.t0) & (rec.t < rec.t0 + preset['window'])
+    assert len(ours) == 3
+    for i in range(3):
+        full = oscillation_metrics(rec.t[win], rec.y[win, i])
+        m = oscillation_metrics(rec.t[win], rec.y[win, i], cycles=full.n_cycles - 1)
+        ku_relay, _ = ultimate_from_relay(preset['relay']['height'][i], m.amplitude, m.period)
+        kp = preset['gains'][i]['kp']
+        assert ours[i][0] == pytest.approx(kp + preset['relay']['sign'][i] * ku_relay, rel=1e-12)
+        assert ours[i][1] == pytest.approx(m.period, rel=1e-12)
+    with pytest.raises(ValueError, match='heights needs 3 values'):
+        tuning.relay_ultimate(rec.t, rec.y.T, rec.relay, loops, (0.3, 0.15))
+
+
+def test_measured_performance_of_three_loops_from_a_record_is_the_predicted_one(column):
+    # The column under relay_pid's PI loops from rest, the step sequence stepped by output; the
+    # record's figures equal the prediction on the exact elements (linear plant, no limits).
+    models, loops, ref = column
+    loops = loops.with_pids(ref.pids)
+    steps = tuning.StepSequence((0.5, -0.25, 0.5), 40.0)
+    *ks, n = steps.indices(H)
+    t_step = 2.0
+    times = t_step + (np.array(ks) - ks[0] - 0.5) * H
+    target = np.array(steps.amplitudes)
+    ctl = relay_pid_controller([PidController(PidGains(**p.as_dict()), H) for p in ref.pids], [Relay(1.0)] * 3,
+                               setpoints=lambda t: np.where(t >= times, target, 0.0))
+    rec = run_loops(make_plant('or3', H), ctl, t_step + n * H, None)
+    measured = tuning.performance_from_record(rec.t, rec.y.T, rec.u.T, loops, steps, t_step)
+    predicted = tuning.evaluate(models, loops, options=tuning.DesignOptions(steps=steps)).performance
+    assert measured.iae == pytest.approx(predicted.iae, rel=1e-4)
+    assert measured.u_peak == pytest.approx(predicted.u_peak, rel=1e-4)
 
 
 # ---------------------------------------------------------------------------------- the design
