@@ -36,6 +36,7 @@ from fracid_ros.core.haar import causal_convolve
 from fracid_ros.core.haar import series_inverse
 from fracid_ros.core.pid import DiscretePid
 from fracid_ros.core.pid import LoopSettings
+from fracid_ros.core.robustness import small_solve
 from fracid_ros.core.sampled_plant import SampledPlant
 from fracid_ros.core.sampled_plant import _next_pow2
 
@@ -246,7 +247,8 @@ class _LoopSolver:
     transforms of the plant pulses and of the setpoints are computed once (FFT of
     :math:`x_m \\rho^{-m}`, :math:`M \\ge 2N` points), the controllers are rational in
     :math:`q = z^{-1}`, the closed loop is solved pointwise (the 2 x 2 adjugate for two loops, an
-    n x n LU solve per frequency otherwise) and transformed back; the samples
+    n x n elimination per frequency otherwise, :func:`~fracid_ros.core.robustness.small_solve`) and
+    transformed back; the samples
     beyond :math:`M` alias in with weight :math:`\\rho^{-M} = 10^{-14}` (bounded responses of a
     stable loop), the round-off grows by at most :math:`\\rho^N \\le 10^7`.
     """
@@ -302,24 +304,17 @@ class _LoopSolver:
         """u, y (B, n, N) of the unlimited loops, any n: an n x n solve per frequency of the circle."""
         cy, cr = self._controllers(g)
         loops = self.p.shape[0]
-        p = np.moveaxis(self.p_hat, -1, 0)                            # (F, n, n)
+        p = self.p_hat                                                 # (n, n, F)
         with np.errstate(all='ignore'):
-            ret = np.eye(loops) + np.moveaxis(cy, 0, -1)[..., :, None] * p[None]    # (B, F, n, n)
-            f = np.moveaxis(cr * self.r_hat[:, None, :], 0, -1)                   # (B, F, n)
-            try:
-                u = np.linalg.solve(ret, f[..., None])[..., 0]
-            except np.linalg.LinAlgError:
-                # a candidate whose return difference is singular somewhere diverges: NaN for it alone
-                u = np.full(f.shape, np.nan, dtype=complex)
-                for b in range(f.shape[0]):
-                    try:
-                        u[b] = np.linalg.solve(ret[b], f[b][..., None])[..., 0]
-                    except np.linalg.LinAlgError:
-                        pass
-            y = np.einsum('fij,bfj->bfi', p, u)
-            out = np.fft.irfft(np.moveaxis(np.concatenate([u, y], axis=-1), -1, 1), self.m)[..., :self.n]
-            out = out * self.undamp
-        return out[:, :loops], out[:, loops:]
+            # (I + Cy P)_ij = delta_ij + cy_i p_ij, matrix axes first: (n, n, B, F)
+            ret = cy[:, None] * p[:, :, None, :]
+            ret[np.arange(loops), np.arange(loops)] += 1.0
+            f = cr * self.r_hat[:, None, :]                             # (n, B, F)
+            # a candidate whose return difference is singular somewhere gets NaN alone (no error)
+            u = small_solve(ret, f[:, None])[0][:, 0]                   # (n, B, F)
+            y = np.einsum('ijf,jbf->ibf', p, u)
+            out = np.fft.irfft(np.concatenate([u, y], axis=0), self.m)[..., :self.n] * self.undamp
+        return np.moveaxis(out[:loops], 0, 1), np.moveaxis(out[loops:], 0, 1)
 
     def series(self, g: dict):
         """u, y (B, n, N) of the unlimited loops by the power-series algebra (Newton inverse)."""

@@ -60,7 +60,7 @@ from fracid_ros.core.pid import PidSettings
 
 __all__ = ['ALIAS_TERMS', 'ELEMENTS', 'FrequencyData', 'Robustness', 'element_names', 'frequency_grid',
            'lcm_max', 'loop_sensitivities', 'model_size', 'pid_frequency_response', 'return_difference',
-           'robustness', 'sampled_frequency_response', 'sensitivity_curves']
+           'robustness', 'sampled_frequency_response', 'sensitivity_curves', 'small_solve']
 
 #: The elements of a TITO plant.
 ELEMENTS = ('g11', 'g12', 'g21', 'g22')
@@ -258,22 +258,66 @@ def loop_sensitivities(g: np.ndarray, c: np.ndarray):
     ``(|S|, det)``: each loop's :math:`|S_i|` with the others closed and :math:`\\det(I + \\tilde G C)`, any n.
 
     ``g`` (n, n, nw) in loop order, ``c`` (n, B, nw) the loops' controller responses; returns
-    arrays (n, B, nw) and (B, nw).  :math:`S_i` is the cofactor ratio of the module docstring
-    (determinants never fail on a singular matrix: its :math:`|S_i|` is inf, as in the 2 x 2
-    form); for two loops :func:`robustness` uses the closed form, which this equals to round-off.
+    arrays (n, B, nw) and (B, nw).  :math:`S_i` is the diagonal of the inverse (the cofactor ratio
+    of the module docstring), by :func:`small_solve` (a singular matrix is no error: its
+    :math:`|S_i|` is inf or NaN, as in the 2 x 2 form); for two loops :func:`robustness` uses the
+    closed form, which this equals to round-off.
     """
     g = np.asarray(g)
     c = np.asarray(c)
     n = g.shape[0]
-    gm = np.moveaxis(g, -1, 0)                          # (nw, n, n)
-    cm = np.moveaxis(c, 0, -1)                          # (B, nw, n)
-    # (G C)_ij = g~_ij c_j
-    ret = np.eye(n) + gm[None] * cm[:, :, None, :]      # (B, nw, n, n)
+    # (I + G C)_ij = delta_ij + g~_ij c_j, matrix axes first: (n, n, B, nw)
+    ret = g[:, :, None, :] * c[None, :, :, :]
+    ret[np.arange(n), np.arange(n)] += 1.0
+    eye = np.broadcast_to(np.eye(n)[:, :, None, None], ret.shape)
     with np.errstate(all='ignore'):
-        det = np.linalg.det(ret)
-        keep = [np.delete(np.arange(n), i) for i in range(n)]
-        s = np.stack([np.abs(np.linalg.det(ret[..., k[:, None], k[None, :]]) / det) for k in keep])
-    return s, det
+        inv, det = small_solve(ret, eye)
+    return np.abs(inv[np.arange(n), np.arange(n)]), det
+
+
+def small_solve(a: np.ndarray, b: np.ndarray | None = None):
+    """
+    ``(x, det)``: :math:`a x = b` and :math:`\\det a` for a batch of small systems, matrix axes first.
+
+    ``a`` (n, n, ...), ``b`` (n, k, ...) or None (the determinant alone).  Gaussian elimination with
+    partial pivoting, :math:`P a = L U` with the pivot of largest modulus in each column chosen per
+    system, :math:`\\det a = (-1)^s \\prod_k u_{kk}` (:math:`s` the row exchanges), then back
+    substitution; vectorised over the batch (:math:`O(n^3)` operations on whole arrays), which for
+    the many 3 x 3 systems of a frequency grid is faster than numpy's batched LAPACK calls.  A zero
+    pivot gives inf or NaN, never an error.
+    """
+    n = a.shape[0]
+    a = np.array(a, dtype=complex)
+    b = None if b is None else np.array(b, dtype=complex)
+    det = np.ones(a.shape[2:], dtype=complex)
+    rows = np.arange(n)
+    for k in range(n):
+        if k < n - 1:
+            p = k + np.argmax(np.abs(a[k:, k]), axis=0)             # pivot row per system
+            swap = p != k
+            if np.any(swap):
+                # rows k and p exchanged per system, rows above k untouched: one gather of rows k..n-1
+                perm = np.broadcast_to(rows[k:].reshape((n - k,) + (1,) * p.ndim), (n - k,) + p.shape).copy()
+                perm[0] = p
+                np.put_along_axis(perm, (p - k)[None], k, axis=0)
+                a[k:] = np.take_along_axis(a[k:], (perm - k)[:, None], axis=0)
+                if b is not None:
+                    b[k:] = np.take_along_axis(b[k:], (perm - k)[:, None], axis=0)
+                det = np.where(swap, -det, det)
+        pivot = a[k, k]
+        det = det * pivot
+        if k < n - 1:
+            factor = a[k + 1:, k] / pivot
+            a[k + 1:, k:] -= factor[:, None] * a[k, k:][None]
+            if b is not None:
+                b[k + 1:] -= factor[:, None] * b[k][None]
+    if b is None:
+        return None, det
+    x = np.empty_like(b)
+    for i in range(n - 1, -1, -1):
+        acc = b[i] - np.sum(a[i, i + 1:, None] * x[i + 1:], axis=0) if i < n - 1 else b[i]
+        x[i] = acc / a[i, i]
+    return x, det
 
 
 def _loop_sensitivities(data_g: np.ndarray, c: list):
@@ -457,7 +501,10 @@ def lcm_max(models, loops: LoopSettings, data: FrequencyData | None = None, cont
 
 def return_difference(g: np.ndarray, c: np.ndarray) -> np.ndarray:
     """:math:`\\det(I + \\tilde G C)` (B, nw) for ``g`` (n, n, nw) in loop order and ``c`` (n, B, nw)."""
+    g = np.asarray(g)
+    c = np.asarray(c)
     n = g.shape[0]
-    ret = np.eye(n) + np.moveaxis(g, -1, 0)[None] * np.moveaxis(c, 0, -1)[:, :, None, :]
+    ret = g[:, :, None, :] * c[None, :, :, :]
+    ret[np.arange(n), np.arange(n)] += 1.0
     with np.errstate(all='ignore'):
-        return np.linalg.det(ret)
+        return small_solve(ret)[1]
