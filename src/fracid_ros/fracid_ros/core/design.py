@@ -129,7 +129,7 @@ class DesignOptions:
     @property
     def ms_limits(self) -> tuple:
         """``ms_max`` per loop: as given when one per loop, else for two loops (:meth:`loop_ms_limits` for n)."""
-        if np.ndim(self.ms_max) == 0:
+        if np.size(self.ms_max) == 1:
             return self.loop_ms_limits(2)
         return tuple(float(v) for v in np.asarray(self.ms_max, dtype=float))
 
