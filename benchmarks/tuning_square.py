@@ -21,8 +21,14 @@ on the simulated column (``trms_sim.linear.LinearPlant``, ZOH-exact) under relay
 ``PidController`` laws (``relay_pid.experiment.run_loops``), not the model's prediction.
 Prints a table and writes ``benchmarks/results/tuning_square.json``.
 
+``--scaling 1,2,3,4`` also times the design (Ms <= 1.6) on random n x n plants of fractional
+first-order lags with dead times (seed 1: diagonal gains 2-4 of either sign, the others 0.15-1;
+time constants 1-8 s, orders 0.7-1.2, dead times 0.2-2 s; h = 0.1 s, P loops at 0.3 / g_ii),
+each against its BLT reference on the same model: how the time grows with n.
+
     python benchmarks/tuning_square.py [--plant or3|PATH.yaml] [--sources true,identified]
-                                       [--ms-max 1.6,2.0] [--structure pid|pi] [--maxiter 60] [--json PATH]
+                                       [--ms-max 1.6,2.0] [--structure pid|pi] [--maxiter 60]
+                                       [--scaling 1,2,3,4] [--json PATH]
 """
 
 from __future__ import annotations
@@ -141,6 +147,39 @@ def run(spec, source: str, ms_values, structure: str, maxiter: int) -> dict:
             'steps': steps.to_dict(), 'rows': rows}
 
 
+def random_models(n: int, seed: int = 1) -> dict:
+    """A random n x n plant of fractional first-order lags with dead times (module docstring)."""
+    rng = np.random.default_rng(seed)
+    gains = 0.5 * rng.uniform(0.3, 2.0, (n, n)) * rng.choice([-1, 1], (n, n))
+    gains[np.diag_indices(n)] = 2.0 * rng.uniform(1.0, 2.0, n) * rng.choice([-1, 1], n)
+    return {f'g{i + 1}{j + 1}': FractionalModel.single_pole(gains[i, j], rng.uniform(1.0, 8.0), rng.uniform(0.7, 1.2),
+                                                              1.0, delay=round(rng.uniform(0.2, 2.0), 1))
+            for i in range(n) for j in range(n)}
+
+
+def scaling(sizes, structure: str, maxiter: int) -> list:
+    """Design time, evaluations and outcome on a random plant of each size."""
+    out = []
+    print(f'design time against n (random plants, seed 1, {structure}, Ms <= 1.6):')
+    print(f'  {"n":>2s} {"design s":>9s} {"CPU s":>7s} {"evals":>6s} {"ms/eval":>8s} {"ok":>5s} {"max Ms":>7s} '
+          f'{"IAE new":>8s} {"IAE BLT":>8s}')
+    for n in sizes:
+        models = random_models(n)
+        gains = [models[f'g{i + 1}{i + 1}'].static_gain() for i in range(n)]
+        loops = tuning.LoopSettings(0.1, tuple(tuning.PidSettings(0.3 / k) for k in gains))
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = tuning.design(models, loops, tuning.DesignOptions(structure=structure, maxiter=maxiter))
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        ref = res.reference.performance.iae_total if res.reference is not None else float('nan')
+        row_ = {'n': n, 'design_s': wall, 'design_cpu_s': cpu, 'evaluations': res.evaluations, 'ok': res.ok,
+                'ms': list(res.new.robustness.ms), 'stable': res.new.robustness.stable,
+                'iae_total': res.new.performance.iae_total, 'iae_total_blt': ref}
+        out.append(row_)
+        print(f'  {n:2d} {wall:9.1f} {cpu:7.1f} {res.evaluations:6d} {1e3 * cpu / res.evaluations:8.2f} '
+              f'{str(res.ok):>5s} {max(row_["ms"]):7.3f} {row_["iae_total"]:8.2f} {ref:8.2f}', flush=True)
+    return out
+
+
 def print_result(res: dict) -> None:
     n = len(res['rows'][0]['ms'])
     fit = '' if res['model'] == 'true' else \
@@ -164,8 +203,10 @@ def print_result(res: dict) -> None:
         if r['label'].startswith('new'):
             equal_or_lower = max(r['ms']) <= res['blt_ms_max'] + 1e-12
             change = 100 * (r['iae_total_measured'] / blt['iae_total_measured'] - 1)
+            relation = '<=' if equal_or_lower else '>'
             print(f'  {r["label"]}: measured IAE {r["iae_total_measured"]:.2f} against BLT '
-                  f'{blt["iae_total_measured"]:.2f} ({change:+.0f} %), largest Ms {max(r["ms"]):.3f} ({"<=" if equal_or_lower else ">"} BLT\'s {res["blt_ms_max"]:.3f})')
+                  f'{blt["iae_total_measured"]:.2f} ({change:+.0f} %), largest Ms {max(r["ms"]):.3f} '
+                  f'({relation} BLT\'s {res["blt_ms_max"]:.3f})')
 
 
 def main(argv=None) -> int:
@@ -175,6 +216,8 @@ def main(argv=None) -> int:
     parser.add_argument('--ms-max', default='1.6,2.0', help='Ms limits of the extra designs (comma-separated)')
     parser.add_argument('--structure', choices=('pid', 'pi'), default='pid')
     parser.add_argument('--maxiter', type=int, default=60, help='generations of the search (default 60)')
+    parser.add_argument('--scaling', default='', metavar='N1,N2,...',
+                        help='also time the design on random plants of these sizes (default: none)')
     parser.add_argument('--json', type=Path, default=Path(__file__).parent / 'results' / 'tuning_square.json')
     args = parser.parse_args(argv)
     spec = plant_spec(args.plant)
@@ -182,18 +225,20 @@ def main(argv=None) -> int:
         parser.error(f'{args.plant} has {len(spec.elements)} outputs; the OR3 loops are 3')
     ms_values = [float(v) for v in args.ms_max.split(',') if v]
     out = []
-    for source in args.sources.split(','):
+    for source in (v for v in args.sources.split(',') if v):
         if source not in SOURCES:
             parser.error(f'unknown source {source!r}; known: {", ".join(SOURCES)}')
         res = run(spec, source, ms_values, args.structure, args.maxiter)
         print_result(res)
         out.append(res)
+    sizes = [int(v) for v in args.scaling.split(',') if v]
+    timing = scaling(sizes, args.structure, args.maxiter) if sizes else []
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({
         'date': time.strftime('%Y-%m-%dT%H:%M:%S%z'),
         'machine': f'{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}',
         'command': 'python benchmarks/tuning_square.py ' + ' '.join(argv if argv is not None else sys.argv[1:]),
-        'plant': args.plant, 'results': out}, indent=2) + '\n')
+        'plant': args.plant, 'results': out, 'scaling': timing}, indent=2) + '\n')
     return 0
 
 
