@@ -13,11 +13,13 @@ others.  Every process must exit with status 0, and a bag the recorder opened mu
 start-up and experiment rounds).
 """
 
+import json
 import os
 import pathlib
 import random
 import signal
 import subprocess
+import sys
 import threading
 import time
 import uuid
@@ -465,3 +467,52 @@ def test_a_node_that_cannot_run_on_the_events_executor_refuses_it_with_status_1(
                           text=True, timeout=60.0)
     assert done.returncode == 1, done.stdout + done.stderr
     assert f'{name}: error: --executor events: expected single' in done.stderr, done.stderr
+
+
+# A participant that starts while others run (the demo's simulator, started last), in a process of
+# its own (Fast DDS reads the profile file once per process), with the profile of the executables.
+LATE_JOINER = '''
+import json, sys, time
+from fracid_ros.executables import use_fastdds_profile
+use_fastdds_profile()
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+from std_msgs.msg import Float64
+
+def node(name):
+    context = Context()
+    rclpy.init(context=context)
+    return context, Node(name, context=context)
+
+running = [node(f'running_{i}') for i in range(3)]
+for _, n in running:
+    n.create_subscription(Float64, '/late_joiner', lambda msg: None, 10)
+time.sleep(1.0)
+matched = []
+for trial in range(5):
+    began = time.monotonic()
+    context, n = node(f'late_{trial}')
+    publisher = n.create_publisher(Float64, '/late_joiner', 10)
+    while publisher.get_subscription_count() < len(running) and time.monotonic() - began < 5.0:
+        time.sleep(0.005)
+    matched.append((publisher.get_subscription_count(), time.monotonic() - began))
+    n.destroy_node()
+    rclpy.shutdown(context=context)
+print(json.dumps(matched))
+'''
+
+
+def test_a_participant_that_starts_late_matches_the_running_ones_within_a_second(ros_context, environment):
+    # With Fast DDS's 3 s announcements the late one often waited for the next announcement of
+    # the running ones: 2.1, 3.0, 0.09, 0.11, 0.10 and 2.5 s in six starts next to three running
+    # participants; with the executables' 0.25 s, 0.09-0.32 s.
+    env = {k: v for k, v in environment.items() if k not in ('FASTRTPS_DEFAULT_PROFILES_FILE',
+                                                               'FASTDDS_DEFAULT_PROFILES_FILE')}
+    env['ROS_DOMAIN_ID'] = str(ros_context.get_domain_id())
+    done = subprocess.run([sys.executable, '-c', LATE_JOINER], env=env, capture_output=True, text=True,
+                          timeout=60.0)
+    assert done.returncode == 0, done.stderr[-2000:]
+    matched = json.loads(done.stdout.splitlines()[-1])
+    assert all(count == 3 for count, _ in matched), matched
+    assert max(elapsed for _, elapsed in matched) < 1.5, matched

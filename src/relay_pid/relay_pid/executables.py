@@ -31,7 +31,12 @@ send a heartbeat every :data:`HEARTBEAT_PERIOD_NS` instead of every 3 s (:func:`
 A reader learns that it missed a sample from the next heartbeat, so on a link that loses packets
 every lost state or command stalled a lockstep loop for up to 3 s (measured across a link in
 user space that lost 0.5 % of the frames: relay_pid's 2 s watchdog tripped again and again, and
-its safe commands disturbed the loops).
+its safe commands disturbed the loops).  In the same profile every participant announces itself
+every :data:`ANNOUNCEMENT_PERIOD_NS` instead of every 3 s.  A participant that starts late (the
+demo's simulator, started last) often learns of those already running only from their next
+announcement: measured on one host with four participants running, a fifth had matched all four
+within 0.45 s in 4 of 8 starts, and only after 1.3-3.1 s in the other 4; with announcements
+every 0.25 s, within 0.6 s in 10 of 10.
 
 The same file is in each package (trms_sim, relay_pid, fracid_ros are installed separately);
 only the entry functions at the end differ.
@@ -47,8 +52,8 @@ import tempfile
 import threading
 
 __all__ = ['relay_pid',  # the entry points (the rest is the same in each copy)
-           'DEFAULT_EXECUTOR', 'EXECUTORS', 'HEARTBEAT_PERIOD_NS', 'POLL_PERIOD', 'executor_choice',
-           'fastdds_profile', 'run', 'use_fastdds_profile']
+           'ANNOUNCEMENT_PERIOD_NS', 'DEFAULT_EXECUTOR', 'EXECUTORS', 'HEARTBEAT_PERIOD_NS', 'POLL_PERIOD',
+           'executor_choice', 'fastdds_profile', 'run', 'use_fastdds_profile']
 
 #: s: the longest the executor waits before the loop looks at the stop flag again
 POLL_PERIOD = 0.1
@@ -58,11 +63,32 @@ EXECUTORS = ('single', 'events')
 DEFAULT_EXECUTOR = 'single'
 #: ns between two heartbeats of a reliable writer (Fast DDS's default is 3 s)
 HEARTBEAT_PERIOD_NS = 50_000_000
+#: ns between two announcements of a participant (Fast DDS's default is 3 s)
+ANNOUNCEMENT_PERIOD_NS = 250_000_000
+
+
 def fastdds_profile(heartbeat_ns=HEARTBEAT_PERIOD_NS):
-    """The Fast DDS profile (XML) whose reliable writers send a heartbeat every ``heartbeat_ns``."""
+    """
+    The Fast DDS profile (XML): reliable writers send a heartbeat every ``heartbeat_ns``.
+
+    Participants announce themselves every :data:`ANNOUNCEMENT_PERIOD_NS`.
+    """
+    announce = ANNOUNCEMENT_PERIOD_NS
     return f'''<?xml version="1.0" encoding="UTF-8" ?>
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
+    <participant profile_name="fracid_participant" is_default_profile="true">
+      <rtps>
+        <builtin>
+          <discovery_config>
+            <leaseAnnouncement>
+              <sec>{announce // 1_000_000_000}</sec>
+              <nanosec>{announce % 1_000_000_000}</nanosec>
+            </leaseAnnouncement>
+          </discovery_config>
+        </builtin>
+      </rtps>
+    </participant>
     <data_writer profile_name="fracid_reliable_writer" is_default_profile="true">
       <times>
         <heartbeatPeriod>
