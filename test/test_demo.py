@@ -75,5 +75,6 @@ def test_the_demo_on_g1_prints_four_models_and_leaves_the_bag_and_the_model_json
     # the controller stops with the simulator once the record is in, not on its watchdog
     assert 'simulator and controller stopped' in out
     assert 'watchdog' not in node_log(tmp_path, 'relay_pid'), node_log(tmp_path, 'relay_pid')
-    assert re.search(r'stages: start-up [\d.]+ s; lockstep to t0 [\d.]+ s \(\d+ samples/s\); '
+    assert re.search(r'stages: start-up [\d.]+ s; simulator up [\d.]+ s; '
+                     r'lockstep to t0 [\d.]+ s \(\d+ samples/s\); '
                      r'experiment recorded [\d.]+ s; dataset to model [\d.]+ s', out), out

@@ -179,6 +179,7 @@ class _Watcher:
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.lock = threading.Lock()
         self.sim_time = -1.0
+        self.first_clock = None     # (monotonic s, sim s) of the first /clock message taken
         self.model = None
         self.summary = None
         self.statuses = {'experiment_status': [], 'identification_status': []}
@@ -211,6 +212,21 @@ class _Watcher:
 
     def _on_clock(self, msg):
         self.sim_time = msg.clock.sec + msg.clock.nanosec * 1e-9
+        if self.first_clock is None:
+            self.first_clock = (time.monotonic(), self.sim_time)
+
+    def since_first_clock(self, now: float, sample_time: float) -> tuple[float, float]:
+        """
+        The simulator's first sample (monotonic s) and its rate (samples per wall s) up to ``now``.
+
+        From the first ``/clock`` message taken: sample 0's own when the subscription matched in
+        time, otherwise a later one, and sample 0 is then put back at that rate.
+        """
+        seen_at, seen_sim = self.first_clock
+        samples = (self.sim_time - seen_sim) / sample_time
+        rate = samples / (now - seen_at) if samples >= 1.0 and now > seen_at else math.nan
+        first = seen_at - seen_sim / sample_time / rate if seen_sim > 0.0 and rate > 0.0 else seen_at
+        return first, rate
 
     def last(self, topic):
         with self.lock:
@@ -264,6 +280,17 @@ def truth_errors(plant: str, models: dict[str, FractionalModel]) -> dict[str, fl
 
 def _say(text: str) -> None:
     print(f'[demo] {text}', flush=True)
+
+
+def _use_fastdds_profile() -> None:
+    """The executables' Fast DDS profile for the demo's own participant too (and the nodes')."""
+    from fracid_ros.executables import use_fastdds_profile
+    try:
+        # The demo's participant runs before the simulator starts: with Fast DDS's 3 s
+        # announcements the simulator's /clock reached the demo up to 3 s late.
+        use_fastdds_profile()
+    except OSError as error:
+        _say(f'the Fast DDS profile could not be written ({error}); using its defaults')
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -330,6 +357,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.executors import SingleThreadedExecutor
 
     began = time.monotonic()
+    _use_fastdds_profile()
     context = rclpy.Context()
     rclpy.init(context=context, signal_handler_options=rclpy.SignalHandlerOptions.NO)
     watcher = _Watcher(context, args.namespace)
@@ -372,9 +400,11 @@ def main(argv: list[str] | None = None) -> int:
         while watcher.sim_time < experiment.start_at:
             alive_or_raise()
             now = time.monotonic()
-            if now - last_report > 2.0 and watcher.sim_time >= 0:
+            if now - last_report > 2.0 and watcher.first_clock is not None:
+                seen_at, seen_sim = watcher.first_clock
+                speed = (watcher.sim_time - seen_sim) / max(now - seen_at, 1e-9)
                 _say(f'sim t = {watcher.sim_time:6.1f} s of {experiment.start_at:g} s '
-                     f'({watcher.sim_time / max(now - started, 1e-9):.0f} sim s per wall s)')
+                     f'({speed:.0f} sim s per wall s)')
                 last_report = now
             time.sleep(0.02)
         while True:
@@ -386,9 +416,13 @@ def main(argv: list[str] | None = None) -> int:
         if not answer.success:
             raise RuntimeError(f'start_experiment refused: {answer.message}')
         called = time.monotonic()
-        rate = watcher.sim_time / experiment.sample_time / max(called - started, 1e-9)
-        to_t0 = (f'lockstep to t0 {called - started:.1f} s ({rate:.0f} samples/s)'
-                 if args.mode == 'lockstep' else f'to t0 {called - started:.1f} s')
+        # The simulator's start (its process, the graph's match, the start hold) is a stage of
+        # its own, and the lockstep rate counts from the first sample: from the process start,
+        # 2-7 s of start made the column's 800 samples to t0 read a tenth of the TRMS's rate.
+        first_sample, rate = watcher.since_first_clock(called, experiment.sample_time)
+        simulator = f'simulator up {first_sample - started:.1f} s'
+        to_t0 = (f'lockstep to t0 {called - first_sample:.1f} s ({rate:.0f} samples/s)'
+                 if args.mode == 'lockstep' else f'to t0 {called - first_sample:.1f} s')
         _say(f'start_experiment at sim t = {watcher.sim_time:.2f} s: {answer.message}')
         last_state = None
         recorded_at = None
@@ -459,7 +493,7 @@ def main(argv: list[str] | None = None) -> int:
         recorded_at = recorded_at or model_at
         _say(f'call -> model {model_at - called:.1f} s (fit {fit_s} s); whole run '
              f'{time.monotonic() - began:.1f} s')
-        _say(f'stages: start-up {startup:.1f} s; {to_t0}; experiment recorded '
+        _say(f'stages: start-up {startup:.1f} s; {simulator}; {to_t0}; experiment recorded '
              f'{recorded_at - called:.1f} s; dataset to model {model_at - recorded_at:.1f} s')
         code = 0
     except (RuntimeError, TimeoutError, FileNotFoundError) as exc:
