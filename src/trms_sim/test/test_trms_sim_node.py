@@ -507,6 +507,17 @@ def test_main_prints_the_error_on_one_line_and_exits_nonzero():
     assert 'valid names: trms, f1, g1, g2' in lines[0]
 
 
+def test_the_node_module_and_a_linear_plant_load_without_scipy():
+    # The demo starts the simulator last: scipy.signal alone took 1.1 s of its 1.4 s of imports
+    # (4-5 s on a loaded machine), and every lockstep run waited for it before sample 0.
+    code = ('import sys; import trms_sim.trms_sim_node; from trms_sim.plants import make_plant; '
+            "plant = make_plant('or3', None); plant.step((0.0, 0.0, 0.0)); "
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'scipy', 'sympy', 'pandas'}))")
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.strip() == '[]'
+
+
 # -- shipped parameter files ----------------------------------------------------------------
 
 def test_the_g1_parameter_file_configures_the_node_in_a_namespace(ros_context):

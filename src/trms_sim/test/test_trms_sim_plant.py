@@ -387,3 +387,29 @@ def test_a_rational_plant_steps_in_constant_time_and_memory():
     assert late < 3.0 * early + 0.05, (early, late)
     assert plant._increments.size <= 2
     assert np.allclose(plant.output(), plant.static_gain() @ u, rtol=1e-9)
+
+
+def test_the_rational_state_space_is_scipys_controller_canonical_form_to_the_bit():
+    # The simulator builds it in numpy (scipy.signal is slow to import): the same steps as
+    # scipy.signal.tf2ss, so the plants' outputs are unchanged to the bit.
+    import warnings
+
+    import scipy.signal
+    from trms_sim.linear import _controller_canonical
+    rng = np.random.default_rng(20261224)
+    cases = [([1.0], [11.0, 1.0]), ([0.87 * 11.61, 0.87], [3.89 * 18.8, 3.89 + 18.8, 1.0]),
+             ([2.0, 3.0], [4.0, 1.0]), ([1e-17, 1.0, 2.0], [3.0, 1.0, 5.0])]
+    for _ in range(200):
+        degree = int(rng.integers(1, 5))
+        cases.append((rng.normal(size=int(rng.integers(1, degree + 2))) * 10.0 ** rng.uniform(-3, 3),
+                      rng.normal(size=degree + 1) * 10.0 ** rng.uniform(-3, 3, size=degree + 1)))
+    for num, den in cases:
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')             # scipy's BadCoefficients on 1e-17
+            expected = scipy.signal.tf2ss(num, den)
+        got = _controller_canonical(np.asarray(num), np.asarray(den))
+        for mine, theirs in zip(got[:3], expected[:3]):
+            assert mine.shape == theirs.shape and np.array_equal(mine, theirs), (num, den)
+        assert got[3] == float(np.asarray(expected[3]).ravel()[0])
+    with pytest.raises(ValueError, match='Improper'):
+        _controller_canonical(np.array([1.0, 2.0, 3.0]), np.array([1.0, 1.0]))

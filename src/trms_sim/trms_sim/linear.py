@@ -53,7 +53,6 @@ from typing import Mapping
 from typing import Sequence
 
 import numpy as np
-import scipy.signal
 from numpy.typing import ArrayLike
 from numpy.typing import NDArray
 
@@ -230,6 +229,32 @@ def _principal_sheet_poles(coefficients: FloatArray, orders: FloatArray) -> Comp
     if np.any(np.abs(dd) * np.maximum(1.0, np.abs(poles)) < 1e-8 * scale):
         return None  # (nearly) multiple zero: 1/(s-p) deflation would be wrong
     return poles
+
+
+def _controller_canonical(num: FloatArray, den: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+    """
+    (A, B, C, D) of ``num(s) / den(s)`` (descending powers, ``den[0] != 0``, 1 <= len(num) <= len(den)).
+
+    The controller canonical form of :func:`scipy.signal.tf2ss`, the same floating-point steps
+    (equal to the bit; a test compares them), in numpy only: importing scipy.signal took 1.1 s
+    of the simulator's 1.4 s of imports on an idle machine (4-5 s loaded), and the demo starts the
+    simulator last, so every lockstep run waited for it.
+    """
+    den = np.trim_zeros(np.asarray(den, dtype=float), 'f')
+    num, den = np.asarray(num, dtype=float) / den[0], den / den[0]
+    # scipy drops leading numerator coefficients within 1e-14 of zero (with a warning), keeping one
+    leading = 0
+    while leading < num.size - 1 and abs(num[leading]) <= 1e-14:
+        leading += 1
+    num = num[leading:]
+    k = den.size
+    if num.size > k:
+        raise ValueError('Improper transfer function. `num` is longer than `den`.')
+    num = np.concatenate((np.zeros(k - num.size), num))
+    a = np.vstack((-den[np.newaxis, 1:], np.eye(k - 2, k - 1)))
+    b = np.eye(k - 1, 1)
+    c = num[np.newaxis, 1:] - np.outer(num[:1], den[1:])
+    return a, b, c, float(num[0])
 
 
 def _expm(matrices: FloatArray) -> FloatArray:
@@ -524,9 +549,7 @@ class TransferElement:
         num[degree - np.round(num_o).astype(int)] = num_c
         if degree == 0:
             return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), float(num[0] / den[0])
-        # Leading zeros of the padded numerator make scipy warn about bad coefficients.
-        a, b, c, d = scipy.signal.tf2ss(np.trim_zeros(num, 'f'), den)
-        return a, b, c, float(np.asarray(d).ravel()[0])
+        return _controller_canonical(np.trim_zeros(num, 'f'), den)
 
     @cached_property
     def _deflation(self) -> tuple[ComplexArray, ComplexArray]:
@@ -1303,6 +1326,7 @@ def _simulate(elements: Elements, inputs: FloatArray, h: float, u0: FloatArray,
     y = np.tile(_rest_output(elements, u0), (count, 1))
     if count == 0:
         return y
+    from scipy.signal import convolve     # here: scipy.signal takes a second to import
     increments = _zoh_increments(inputs, u0)
     n = len(elements)
     for i in range(n):
@@ -1312,7 +1336,7 @@ def _simulate(elements: Elements, inputs: FloatArray, h: float, u0: FloatArray,
                 continue
             table = tables[i][j] if tables is not None else _step_table(element, h, 0, count)
             # table[0] = S(-L) = 0, so increment n never acts on y[n] itself.
-            y[:, i] += scipy.signal.convolve(increments[:, j], table, method=method)[:count]
+            y[:, i] += convolve(increments[:, j], table, method=method)[:count]
     if not np.all(np.isfinite(y)):
         row = int(np.flatnonzero(~np.all(np.isfinite(y), axis=1))[0])
         raise PlantDivergedError(f'plant output became non-finite at t={row * h:g} s '
