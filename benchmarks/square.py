@@ -82,14 +82,15 @@ def errors(result, elements) -> list:
 
 
 def run_one(name, elements, record, structure='fo1', lag_pairs=()) -> dict:
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     result = identify(record, structure=structure, lag_pairs=lag_pairs)
-    elapsed = time.perf_counter() - started
+    elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu
     e = errors(result, elements)
-    row = {'case': name, 'n': len(elements), 'seconds': elapsed, 'ok': result.ok, 'worst_e_f': max(e),
+    row = {'case': name, 'n': len(elements), 'seconds': elapsed, 'cpu_seconds': cpu, 'ok': result.ok,
+           'evaluations': sum(f.evaluations for f in result.fits.values()), 'worst_e_f': max(e),
            'e_f': e, 'reasons': result.reasons}
-    print(f'{name:>12}  n={len(elements)}  {elapsed:6.1f} s  ok={str(result.ok):5}  worst e_f {max(e):8.3f} %',
-          flush=True)
+    print(f'{name:>12}  n={len(elements)}  {elapsed:6.1f} s ({cpu:6.1f} s CPU)  ok={str(result.ok):5}  '
+          f'worst e_f {max(e):8.3f} %', flush=True)
     return row
 
 
@@ -113,17 +114,21 @@ def main() -> None:
         for structure in ('fo1', 'auto'):
             rows.append(run_one(f'or3 pair {structure}', elements, record, structure, lag_pairs=('g33',)))
     print()
-    per_output = {}
+    per_output, cpu_whole = {}, {}
     for n in args.sizes:
         mine = [r for r in rows if r['n'] == n and r['case'].startswith('random')]
         ok = [r for r in mine if r['ok']]
         per_output[n] = float(np.median([r['seconds'] / n for r in mine]))
+        cpu_whole[n] = float(np.median([r['cpu_seconds'] for r in mine]))
         print(f'n = {n}: {len(ok)} of {len(mine)} ok, {sum(r["worst_e_f"] <= 1.0 for r in ok)} of them within 1 %, '
               f'{sum(r["worst_e_f"] > 10.0 for r in ok)} ok worse than 10 %; '
               f'median fit {per_output[n]:.2f} s per output'
-              + (f' ({per_output[n] / per_output[2]:.2f} x the TITO records\')' if 2 in per_output and n != 2 else ''))
+              + (f' ({per_output[n] / per_output[2]:.2f} x the TITO records\')' if 2 in per_output and n != 2 else '')
+              + f'; median CPU time of the whole fit {cpu_whole[n]:.2f} s'
+              + (f' ({cpu_whole[n] / cpu_whole[2]:.2f} x TITO)' if 2 in cpu_whole and n != 2 else ''))
     if args.json:
-        args.json.write_text(json.dumps({'rows': rows, 'seconds_per_output': per_output}, indent=1))
+        args.json.write_text(json.dumps({'rows': rows, 'seconds_per_output': per_output,
+                                         'cpu_seconds_whole_fit': cpu_whole}, indent=1))
 
 
 if __name__ == '__main__':

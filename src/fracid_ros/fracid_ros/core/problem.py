@@ -612,15 +612,21 @@ class OutputProblem:
         ``inf`` where the candidate is not finite or lies in the span of :math:`F`.
         """
         with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
-            a = self.weighted(candidates)
+            return self._conditional_costs(self.weighted(candidates), [self.weighted(r) for r in fixed])
+
+    def _conditional_costs(self, weighted: np.ndarray, fixed: list) -> np.ndarray:
+        # :meth:`conditional_costs` on weighted, level-projected candidates and fixed columns
+        # (the screening weighs each path's candidates once and scores them many times)
+        with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
+            a = weighted
             wy = self.wy
             if fixed:
-                f = np.stack([self.weighted(r) for r in fixed], axis=1)      # (rows, k)
+                f = np.stack(fixed, axis=1)                                   # (rows, k)
                 q, _ = np.linalg.qr(f)
                 wy = wy - q @ (q.T @ wy)
                 a = a - (a @ q) @ q.T
             energy = np.sum(a * a, -1)
-            full = np.sum(self.weighted(candidates) ** 2, -1)
+            full = np.sum(weighted ** 2, -1)
             explained = (a @ wy) ** 2 / energy
             cost = wy @ wy - explained
         cost[~np.isfinite(cost) | (energy <= 1e-12 * full)] = np.inf

@@ -338,7 +338,12 @@ def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage
     stage('coarse refinement', 0.3)
     x, cost, _ = batched_levenberg_marquardt(coarse, np.array(starts), iterations=COARSE_ITERATIONS, tolerance=1e-6)
     # Re-screen each path against the other's refined response: the weaker path into an output
-    # barely moves the pair costs of the first screening, so its basin is found here.
+    # barely moves the pair costs of the first screening, so its basin is found here.  With
+    # more than two paths each round starts from about as many points in all as with two (2 per
+    # path for 3 or 4 paths, not 4): every start there costs n paths per evaluation and more
+    # iterations, and the rounds took over half the n = 3 fit.
+    n_paths = len(coarse.paths)
+    per_path = RESCREEN_STARTS if n_paths <= 2 else max(1, (2 * RESCREEN_STARTS) // n_paths)
     for _round in range(2):
         stage(f're-screening {_round + 1}', 0.45 + 0.15 * _round)
         best = int(np.argmin(cost))
@@ -355,7 +360,7 @@ def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage
                             else coarse.pair_costs(r_other, responses[1][ok[1]])[0])
             else:
                 screened = coarse.conditional_costs(responses[j][ok[j]], fixed)
-            cands = thetas[j][ok[j]][np.argsort(screened)[:RESCREEN_STARTS]]
+            cands = thetas[j][ok[j]][np.argsort(screened)[:per_path]]
             parts = [np.repeat(part[None], len(cands), 0) for part in own]
             parts[j] = cands
             fresh.append(coarse.join(parts))
@@ -442,24 +447,30 @@ def _greedy_starts(coarse: OutputProblem, thetas: list, responses: list, ok: lis
     starts = list(seeds or [])
     if any(v.size == 0 for v in valid):
         return starts
+    # every candidate weighed once (the noise filter and the level projection), scored many times
+    with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
+        weighted = [coarse.weighted(responses[j][valid[j]]) for j in range(n)]
+    # where each candidate sits among its path's valid ones
+    position = [dict(zip(v.tolist(), range(v.size))) for v in valid]
     if n == 1:
-        alone = coarse.conditional_costs(responses[0][valid[0]], [])
+        alone = coarse._conditional_costs(weighted[0], [])
         best = [k for k in np.argsort(alone)[:count] if np.isfinite(alone[k])]
         return starts + [thetas[0][valid[0][k]] for k in best]
     openings = []
     for j, k in itertools.combinations(range(n), 2):
-        costs = coarse.pair_costs(responses[j][valid[j]], responses[k][valid[k]])
+        with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
+            costs = coarse._pair_costs(weighted[j], weighted[k])
         openings += [{j: int(valid[j][a]), k: int(valid[k][b])} for a, b in _distinct_pairs(costs, count)]
     completed = {}
     for chosen in openings:
         cost = math.inf
         while len(chosen) < n:
-            fixed = [responses[m][c] for m, c in chosen.items()]
+            fixed = [weighted[m][position[m][c]] for m, c in chosen.items()]
             cost, pick = math.inf, None
             for j in range(n):
                 if j in chosen:
                     continue
-                c = coarse.conditional_costs(responses[j][valid[j]], fixed)
+                c = coarse._conditional_costs(weighted[j], fixed)
                 k = int(np.argmin(c))
                 if pick is None or c[k] < cost:
                     cost, pick = float(c[k]), (j, int(valid[j][k]))
