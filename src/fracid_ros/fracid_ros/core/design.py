@@ -484,11 +484,12 @@ def design(models, loops: LoopSettings, options: DesignOptions | None = None,
     problem.scale = 1.0
     f_seed = float(problem(x_seed))
     problem.scale = f_seed if math.isfinite(f_seed) and f_seed < 100 else 1.0
-    if problem.scale == 1.0 and f_seed < 1e3:
+    if problem.scale == 1.0 and f_seed < 1e3 and loops.n != 2:
         # Candidates that are not simulated cost 100 + their Ms violation.  A seed of a large IAE
         # (the column's: over 300) scales the criterion by that IAE, or candidates like it would
         # cost more than those far beyond the Ms limit; below half of 100 the scale stays 1 (an
-        # unstable seed, 1e3, keeps it too).
+        # unstable seed, 1e3, keeps it too).  Two loops keep the scale of 1: the TITO designs stay
+        # as they were (the TRMS design on its identified model has a seed of 132 there).
         j_seed = problem.normalised_iae(x_seed)
         if math.isfinite(j_seed) and j_seed >= 50.0:
             problem.scale = j_seed
