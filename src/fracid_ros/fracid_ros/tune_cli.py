@@ -212,8 +212,7 @@ def report(result: tuning.TuningResult, source: str, loops: tuning.LoopSettings)
     o = result.options
     lines = [f'# loops: {source}, h = {loops.sample_time:g} s, pairing {list(loops.pairing)}; steps '
              f'{list(steps.amplitudes)} every {steps.segment:.4g} s; Ms <= {list(o.loop_ms_limits(loops.n))}, '
-             f'overshoot <= '
-             f'{o.overshoot_max:g} %',
+             f'overshoot <= {o.overshoot_max:g} %',
              f'{"":8s} {"":6s}  {"kp":>11s} {"ki":>11s} {"kd":>11s} {"Ms":>6s} {"IAE":>10s} {"OS %":>7s}']
     lines += _gain_rows('old', result.old)
     lines += _gain_rows('BLT', result.reference)
