@@ -6,11 +6,16 @@ All n loops' :math:`(k_p, k_i, k_d)` (3n gains) and setpoint weights :math:`(b, 
 :math:`\sum_i \mathrm{IAE}_i / |A_i|` (:math:`A_i` the step sizes, one step per loop in turn)
 subject to :math:`M_{s,i} \le M_{s,\max}` (each loop with the others closed), overshoot and
 saturation limits, closed-loop stability (the generalised Nyquist criterion on
-:math:`\det(I + \tilde G C)`).  The
-weights enter only the setpoint path :math:`C_r = k_p b + k_i h/(1 - q) + c\,D(q)` of
-:math:`u = C_r r - C_y y`, so Ms (of :math:`C_y`) does not depend on them; seeded
-by the BLT settings of the model (:func:`blt`), searched by a seeded differential evolution in a
-box around the seed (a penalty for violated constraints), polished by a compass search.
+:math:`\det(I + \tilde G C)`).  The weights enter only the setpoint path
+:math:`C_r = k_p b + k_i h/(1 - q) + c\,D(q)` of :math:`u = C_r r - C_y y`, so Ms (of :math:`C_y`)
+does not depend on them; seeded by the BLT settings of the model (:func:`blt`), searched by a
+seeded differential evolution in a box around the seed (a penalty for violated constraints),
+polished by a compass search.
+
+The search has ``popsize`` candidates per coordinate (36n for PIDs), and each candidate costs the
+n x n return difference on the frequency grid and one closed-loop solve (:math:`O(n^3)` per
+frequency), so its time grows with n about as :math:`n^2` to :math:`n^3`; two loops take the
+2 x 2 closed forms throughout.
 """
 
 from __future__ import annotations
