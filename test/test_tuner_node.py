@@ -116,15 +116,20 @@ def test_a_model_from_a_node_that_is_not_the_identifier_is_not_designed_on(ros_c
         assert tuner.get_parameter('model_source').value == 'identifier'
 
 
-def test_a_model_of_three_loops_is_not_designed_on_by_the_two_loop_tuner(ros_context, namespace, spin, wait):
-    relay_pid, tuner, probe = graph(ros_context, namespace, auto=False)
+def test_a_model_of_three_loops_is_not_designed_on_two_loops_of_relay_pid(ros_context, namespace, spin, wait):
+    # G1's relay_pid runs two loops: the column's model (g11 .. g33) is taken, and its design
+    # (auto) fails at once with both numbers in the reason; no gains, no tuning_result.
+    relay_pid, tuner, probe = graph(ros_context, namespace, apply=True)
     with spin(ros_context, [relay_pid, tuner, probe]):
         probe.model_pub.publish(g1_event(namespace + '/identifier', plant='or3'))
-        time.sleep(1.5)
-        assert tuner._models is None and not probe.results and set(probe.states) <= {'idle'}, probe.states
+        assert wait(lambda: probe.states and probe.states[-1] == 'failed', timeout=20.0), probe.states
+        assert not probe.results and set(probe.states) <= {'idle', 'designing', 'failed'}, probe.states
+        assert len(tuner._models) == 9
+        assert relay_pid.get_parameter('loop1.kp').value == 1.0
+        assert relay_pid.get_parameter('loop2.kp').value == -0.1
         # a TITO model after it is taken as ever
         probe.model_pub.publish(g1_event(namespace + '/identifier'))
-        assert wait(lambda: tuner._models is not None, timeout=10.0)
+        assert wait(lambda: tuner._models is not None and len(tuner._models) == 4, timeout=10.0)
         assert sorted(tuner._models) == ['g11', 'g12', 'g21', 'g22']
 
 

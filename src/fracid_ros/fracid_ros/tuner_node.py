@@ -2,9 +2,14 @@
 ROS 2 adapter of the PID design on the identified model (:func:`fracid_ros.core.tuning.design`).
 
 The maths lives in :mod:`fracid_ros.core.tuning`; this node takes the ``model``, reads the loops
-as relay_pid runs them (its parameters), designs both PIDs in a worker thread and, when the new
+as relay_pid runs them (its parameters), designs the PIDs in a worker thread and, when the new
 gains meet every constraint, applies them through relay_pid's standard ``set_parameters``
 service (relay_pid changes gains bumplessly).
+
+n loops: a model of n loops (the elements g11 .. gnn of the message, n = 2 for a TITO plant) is
+designed on relay_pid's loops loop1 .. loopN (3n gains, pairing of 2n numbers, the limits of each
+loop); relay_pid's read-only ``loops`` (2 when it has none) must be that n, else the design (or
+the autotune) fails with a reason that names both.
 
 Interface (all names relative):
 
@@ -13,11 +18,11 @@ Interface (all names relative):
   inputs applied: the last one is the operating point of the input limits); for the autotune
   also ``state`` (sensor_msgs/JointState) and ``experiment_status`` (relay_pid's, latched).
 * calls ``<relay_pid>/get_parameters`` and ``<relay_pid>/set_parameters``
-  (``relay_pid`` parameter, default ``relay_pid``): reads ``sample_time``, ``pairing``,
+  (``relay_pid`` parameter, default ``relay_pid``): reads ``loops``, ``sample_time``, ``pairing``,
   ``anti_windup``, ``loopN.kp``, ``ki``, ``kd``, ``b``, ``c``, ``n``, ``u_min``, ``u_max``,
   ``setpoint``, ``setpoint_before_step``; sets ``loopN.kp``, ``ki``, ``kd``, ``b``, ``c``, ``n``;
   the autotune also reads and sets (``set_parameters_atomically``) the setpoint parameters
-  :data:`SETPOINT_READ` and calls ``start_experiment`` and ``stop_experiment``.
+  :func:`setpoint_names` and calls ``start_experiment`` and ``stop_experiment``.
 * publishes ``tuning_result`` (std_msgs/String, reliable, transient local, depth 1): the result as
   JSON (:meth:`TuningResult.to_dict`: old, BLT reference and new gains with their predicted
   Ms, IAE, overshoot; ``ok``, ``reasons``, ``notes``) plus ``applied`` (true/false) and
@@ -57,7 +62,7 @@ measured (:mod:`fracid_ros.core.autotune`); this node waits, measures and talks 
 2. ``autotune.settle_time`` of sim time for the loops to settle, the design on that model; a
    design that misses a constraint (Ms over ``ms_max``, ...) ends here, the old gains kept;
 3. the verification of the old gains: the design's step sequence (loop 1 steps, one segment
-   later loop 2) through relay_pid's setpoint parameters, all set in one atomic call, the steps
+   later loop 2, and so on to loop n) through relay_pid's setpoint parameters, all set in one atomic call, the steps
    half a sample before the sample that takes them (relay_pid compares t >= t_step on the state
    stamps), ``autotune.lead`` ahead; the run is recorded from ``state`` and ``command`` (sim time
    of the state stamps, each command paired with its state in publish-time order) and scored
@@ -128,14 +133,29 @@ SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 
 __all__ = ['TunerNode', 'STATUS_NAME', 'current_setpoints', 'loops_from_parameters', 'main',
-           'verification_parameters']
+           'read_names', 'setpoint_names', 'verification_parameters']
 
 STATUS_NAME = 'tuning'
 LOOP_KEYS = ('kp', 'ki', 'kd', 'b', 'c', 'n', 'u_min', 'u_max', 'setpoint', 'setpoint_before_step')
-READ = ['sample_time', 'pairing', 'anti_windup'] + [f'loop{i}.{k}' for i in (1, 2) for k in LOOP_KEYS]
-SETPOINT_READ = ['setpoint.kind', 'setpoint.step_time'] + [
-    f'loop{i}.{k}' for i in (1, 2)
-    for k in ('setpoint', 'setpoint_before_step', 'step_delay', 'probe_step.time', 'probe_step.size')]
+SETPOINT_LOOP_KEYS = ('setpoint', 'setpoint_before_step', 'step_delay', 'probe_step.time', 'probe_step.size')
+#: relay_pid's read-only number of loops (relay_pid.relay_pid_node.LOOPS_PARAMETER; absent: 2).
+LOOPS_PARAMETER = 'loops'
+
+
+def read_names(n=2):
+    """relay_pid's parameters the design of ``n`` loops reads: the common ones, then loop1 .. loopN."""
+    return ['sample_time', 'pairing', 'anti_windup'] + [f'loop{i + 1}.{k}' for i in range(n) for k in LOOP_KEYS]
+
+
+def setpoint_names(n=2):
+    """relay_pid's setpoint parameters of ``n`` loops that a verification run sets and puts back."""
+    return ['setpoint.kind', 'setpoint.step_time'] + [
+        f'loop{i + 1}.{k}' for i in range(n) for k in SETPOINT_LOOP_KEYS]
+
+
+#: The TITO lists (:func:`read_names` and :func:`setpoint_names` of two loops).
+READ = read_names(2)
+SETPOINT_READ = setpoint_names(2)
 WORKER_JOIN_TIMEOUT = 1.0
 #: relay_pid's parameter that opens, renews and closes a trial (relay_pid.trial.LEASE_PARAMETER).
 LEASE_PARAMETER = 'trial.lease'
@@ -154,19 +174,28 @@ def _range(lo, hi):
     return ParameterDescriptor(floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)])
 
 
+def _loop_count_of(values, key='setpoint'):
+    """The loops n whose ``loop<i>.<key>`` the values hold (loop1 .. loopN, counted from 1)."""
+    n = 0
+    while f'loop{n + 1}.{key}' in values:
+        n += 1
+    return n
+
+
 def current_setpoints(values, t):
     """
-    The setpoint of each loop at time ``t`` by relay_pid's setpoint parameters (:data:`SETPOINT_READ`).
+    The setpoint of each loop at time ``t`` by relay_pid's setpoint parameters (:func:`setpoint_names`).
 
     Kind ``constant`` or ``step`` (with its probe step); ``mixed_sinusoid`` has no operating point
-    to step from and raises ValueError.  No ROS is needed.
+    to step from and raises ValueError.  One value per loop whose parameters ``values`` hold
+    (loop1 .. loopN).  No ROS is needed.
     """
     kind = values['setpoint.kind']
     if kind not in ('constant', 'step'):
         raise ValueError(f"relay_pid's setpoint.kind is {kind!r}: the verification steps from a steady "
                          "setpoint ('constant' or 'step')")
     out = []
-    for i in (1, 2):
+    for i in range(1, _loop_count_of(values) + 1):
         after = float(values[f'loop{i}.setpoint'])
         if kind == 'constant':
             out.append(after)
@@ -183,19 +212,72 @@ def verification_parameters(r0, steps, h, t_first):
     """
     relay_pid's setpoint parameters of a verification run: ``steps`` from the setpoints ``r0``.
 
-    Loop 1 steps at the sample stamped ``t_first``, loop 2 one segment later (whole samples, as
-    :meth:`tuning.StepSequence.indices` counts them); each step time sits half a sample before its
-    sample, so a stamp a little off ``k h`` still takes the step on the right sample.  Probe
-    steps are switched off.  One dict, to be set in one atomic call.
+    Loop 1 steps at the sample stamped ``t_first``, each next loop one segment later (whole
+    samples, as :meth:`tuning.StepSequence.indices` counts them); each step time sits half a
+    sample before its sample, so a stamp a little off ``k h`` still takes the step on the right
+    sample.  Probe steps are switched off.  One dict, to be set in one atomic call.
+
+    :raises ValueError: ``r0`` does not hold one setpoint per step.
     """
-    k1, k2, _ = steps.indices(h)
+    *ks, _ = steps.indices(h)
+    if len(r0) != len(ks):
+        raise ValueError(f'verification_parameters needs one setpoint per loop ({len(ks)}); got r0 = {tuple(r0)!r}')
     out = {'setpoint.kind': 'step', 'setpoint.step_time': float(t_first - 0.5 * h)}
-    for i in (0, 1):
+    for i, k in enumerate(ks):
         out[f'loop{i + 1}.setpoint_before_step'] = float(r0[i])
         out[f'loop{i + 1}.setpoint'] = float(r0[i] + steps.amplitudes[i])
-        out[f'loop{i + 1}.step_delay'] = 0.0 if i == 0 else float((k2 - k1) * h)
+        out[f'loop{i + 1}.step_delay'] = 0.0 if i == 0 else float((k - ks[0]) * h)
         out[f'loop{i + 1}.probe_step.size'] = 0.0
     return out
+
+
+def loops_from_parameters(values, u_operating=None):
+    """
+    relay_pid's n loops and setpoint steps from its parameter values: ``(LoopSettings, steps)``.
+
+    n is the length of ``pairing`` over two ([out1, in1, ..., outN, inN]); ``values`` hold
+    ``sample_time``, ``pairing``, ``anti_windup`` and for each loop the names of
+    :data:`LOOP_KEYS` (:func:`read_names`).  ``steps`` are the setpoint steps by loop (1.0 where a
+    loop has none); ``u_operating`` the input each loop drives at the operating point (zeros by
+    default).  Two loops give what :func:`fracid_ros.core.messages.loops_from_values` gives.
+
+    :raises ValueError: a pairing of an odd length or of none, or a loop's parameter missing.
+    """
+    p = list(values['pairing'] or ())
+    if not p or len(p) % 2:
+        raise ValueError(f'relay_pid pairing must be [out1, in1, ..., outN, inN] (2n numbers); got {p!r}')
+    n = len(p) // 2
+    if n == 2:
+        return core_messages.loops_from_values(values, u_operating)
+    missing = [f'loop{i + 1}.{k}' for i in range(n) for k in LOOP_KEYS if values.get(f'loop{i + 1}.{k}') is None]
+    if missing:
+        raise ValueError(f'relay_pid pairing {p!r} is of {n} loops, but these parameters are missing: '
+                         + ', '.join(missing[:6]) + (' ...' if len(missing) > 6 else ''))
+    pids, limits, steps = [], [], []
+    for i in range(1, n + 1):
+        pids.append(tuning.PidSettings(**{k: float(values[f'loop{i}.{k}'])
+                                          for k in core_messages.RELAY_PID_GAIN_KEYS}))
+        limits.append((float(values[f'loop{i}.u_min']), float(values[f'loop{i}.u_max'])))
+        steps.append(float(values[f'loop{i}.setpoint']) - float(values[f'loop{i}.setpoint_before_step']))
+    pairs = tuple((int(p[2 * i]), int(p[2 * i + 1])) for i in range(n))
+    loops = tuning.LoopSettings(float(values['sample_time']), tuple(pids), pairs, tuple(limits),
+                                str(values['anti_windup']), tuple(u_operating) if u_operating else (0.0,) * n)
+    return loops, tuple(a if a else 1.0 for a in steps)
+
+
+def loops_mismatch(model_loops, relay_pid_loops, relay_pid):
+    """
+    Why a model of ``model_loops`` loops cannot be designed on ``relay_pid``'s ``relay_pid_loops``
+    loops; None when they are the same number.
+    """
+    if model_loops == relay_pid_loops:
+        return None
+    return (f'the model has {model_loops} loops ({_element_span(model_loops)}) but {relay_pid} runs '
+            f'{relay_pid_loops} (its loops parameter): the design needs one loop per output')
+
+
+def _element_span(n):
+    return ', '.join(tuning.element_names(n)) if n <= 2 else f'g11 .. g{n}{n}'
 
 
 class _Failed(Exception):
@@ -222,13 +304,9 @@ def _described(description, lo, hi):
     return descriptor
 
 
-#: relay_pid's loops from its parameter values (kept here for the tuner's readers).
-loops_from_parameters = core_messages.loops_from_values
-
-
 class TunerNode(Node):
     """
-    Retune relay_pid's two loops from each identified ``model``.
+    Retune relay_pid's loops (two, or the n of its ``loops``) from each identified ``model``.
 
     Keyword arguments go to :class:`rclpy.node.Node` (context, namespace, parameter_overrides,
     ...).  Out-of-range parameters raise at construction.
@@ -333,7 +411,7 @@ class TunerNode(Node):
         self._model_count = 0
         self._sim_time = None           # stamp of the last state (s)
         self._state_at = None           # wall (monotonic) time it came
-        self._y_latest = None           # the last state (t, y1, y2)
+        self._y_latest = None           # the last state (t, y1, ..., yn)
         self._changed_at = None         # sim time of this node's last change to relay_pid
         self._experiment = ('', {}, 0)  # relay_pid's experiment_status: message, values, count
         self._fit_failures = (0, '')    # the identifier's failed fits: count, the last reason
@@ -394,19 +472,14 @@ class TunerNode(Node):
         except ValueError as exc:
             self.get_logger().warning(f'model dropped: {exc}', throttle_duration_sec=5.0)
             return
-        if set(models) != set(tuning.ELEMENTS):
-            # The design is for two loops: on g11..g22 of a larger plant it would ignore the
-            # other loops' interaction and call the result robust.
-            self.get_logger().warning(
-                f'model dropped: it has {len(models)} elements ({", ".join(models)}); the tuner designs two loops '
-                f'({", ".join(tuning.ELEMENTS)})', throttle_duration_sec=5.0)
-            return
+        # n loops from the element names (g11 .. gnn); whether relay_pid runs n loops is checked
+        # when the loops are read for a design (the model names none of relay_pid's parameters)
         self._models = models
         with self._lock:
             self._model_count += 1
             self._announce()
         self.get_logger().info('model received:\n' + '\n'.join(
-            self._models[n].format(n) for n in tuning.ELEMENTS))
+            models[g].format(g) for g in tuning.element_names(tuning.model_size(models))))
         if self._autotuning:
             return          # the autotune designs on it, and verifies the design on the plant
         if self.get_parameter('auto').value:
@@ -421,7 +494,7 @@ class TunerNode(Node):
 
     def _on_command(self, msg, info):
         try:
-            u = pairing.command_sample(msg)
+            u = pairing.command_sample(msg, None)      # n loops: any count, checked where it is used
         except pairing.BadMessageError:
             return
         self._u_command = u
@@ -429,7 +502,7 @@ class TunerNode(Node):
 
     def _on_state(self, msg, info):
         try:
-            sample = pairing.state_sample(msg)
+            sample = pairing.state_sample(msg, None)
         except pairing.BadMessageError:
             return
         with self._lock:
@@ -492,37 +565,56 @@ class TunerNode(Node):
             return
         if self._client.services_are_ready():
             self._wait_timer.cancel()
-            future = self._client.get_parameters(READ)
-            future.add_done_callback(self._on_loops)
+            models = self._models
+            names = [LOOPS_PARAMETER] + read_names(tuning.model_size(models))
+            future = self._client.get_parameters(names)
+            future.add_done_callback(lambda f, r=(names, models): self._on_loops(f, *r))
             self._pending = 'reading'
             return
         if time.monotonic() - self._waiting_since > self.get_parameter('service_timeout').value:
             self._wait_timer.cancel()
             self._finish_failed(f'the parameter services of {self._relay_pid} are not available')
 
-    def _on_loops(self, future):
+    def _on_loops(self, future, names, models):
         try:
             response = future.result()
-            values = {name: parameter_value_to_python(v) for name, v in zip(READ, response.values)}
-            pairing = [int(v) for v in values['pairing']]
-            u_op = None
-            if self._u_command is not None and len(pairing) == 4:
-                u_op = (self._u_command[pairing[1]], self._u_command[pairing[3]])
-            loops, steps = loops_from_parameters(values, u_op)
-            options = self._options(steps)
+            values = {name: parameter_value_to_python(v) for name, v in zip(names, response.values)}
+            mismatch = self._loops_mismatch(models, values)
+            if mismatch is None:
+                loops, steps = loops_from_parameters(values, self._u_operating(values['pairing']))
+                options = self._options(steps)
         except Exception as exc:  # noqa: B902 - report any bad answer, keep the node
             self._pending = None
             self._finish_failed(f'cannot read the loops from {self._relay_pid}: {exc}')
             return
+        if mismatch is not None:
+            self._pending = None
+            self._finish_failed(f'not designed: {mismatch}')
+            return
         self._pending = (loops, options)
-        self._worker = threading.Thread(target=self._design, args=(self._models, loops, options),
+        self._worker = threading.Thread(target=self._design, args=(models, loops, options),
                                         name='tuner-design', daemon=True)
         self._worker.start()
 
+    def _loops_mismatch(self, models, values):
+        """Why ``models`` do not fit relay_pid's loops (``loops`` in ``values``; absent: 2); None if they do."""
+        running = values.get(LOOPS_PARAMETER)
+        return loops_mismatch(tuning.model_size(models), 2 if running is None else int(running), self._relay_pid)
+
+    def _u_operating(self, pairing_values):
+        """The last command's input of each loop by relay_pid's ``pairing``; None without a command of n inputs."""
+        p = [int(v) for v in pairing_values or ()]
+        u = self._u_command
+        if u is None or len(p) != 2 * len(u):
+            return None
+        return tuple(u[p[2 * i + 1]] for i in range(len(u)))
+
     def _options(self, steps):
         given = list(self.get_parameter('steps').value or [])
-        if given and len(given) != 2:
-            raise ValueError(f'steps must be two step sizes (by loop) or empty; got {given!r}')
+        n = len(steps)
+        if given and len(given) != n:
+            count = 'two' if n == 2 else f'{n}'
+            raise ValueError(f'steps must be {count} step sizes (by loop) or empty; got {given!r}')
         amplitudes = tuple(given) if given else steps
         segment = self.get_parameter('segment').value
         saturation = self.get_parameter('saturation_max').value
@@ -705,7 +797,7 @@ class TunerNode(Node):
         """
         Wait until a state stamped t_target or later came; fail when states stop coming.
 
-        ``guard(sample)``, called on the newest state ``(t, y1, y2)`` at each poll, returns None or
+        ``guard(sample)``, called on the newest state ``(t, y1, ..., yn)`` at each poll, returns None or
         the reason to abort (:class:`_Aborted`).
         """
         stall = self.get_parameter('autotune.stall_timeout').value
@@ -870,7 +962,11 @@ class TunerNode(Node):
             running = self._experiment[0] == 'running'
         if running:
             self._trigger(self._stop_client, 'stop_experiment')
-        values = self._get(READ + SETPOINT_READ)
+        n = tuning.model_size(models)
+        values = self._get([LOOPS_PARAMETER] + read_names(n) + setpoint_names(n))
+        mismatch = self._loops_mismatch(models, values)
+        if mismatch is not None:
+            raise _Failed(f'the model of the experiment cannot be designed on: {mismatch}')
         loops, amplitudes = loops_from_parameters(values)
         options = self._options(amplitudes)
         steps = options.step_sequence(models, loops.pairing)
@@ -878,9 +974,7 @@ class TunerNode(Node):
         t = self._now()[0]
         self._stage(f'model in; {settle:g} s for the loops to settle')
         self._wait_sim(t + settle, 'the loops to settle after the experiment')
-        pairing = [int(v) for v in values['pairing']]
-        u_op = (self._u_command[pairing[1]], self._u_command[pairing[3]]) if self._u_command else None
-        loops, amplitudes = loops_from_parameters(values, u_op)
+        loops, amplitudes = loops_from_parameters(values, self._u_operating(values['pairing']))
         self._stage('designing on the new model')
         result = self._run_design(models, loops, options)
         if self._closing:
@@ -933,7 +1027,8 @@ class TunerNode(Node):
         further from its prediction than that many times its loop's step.
         """
         h = loops.sample_time
-        k1, _, n = steps.indices(h)
+        indices = steps.indices(h)
+        k1, n = indices[0], indices[-1]
         t_now = self._now()[0]
         lead = max(self.get_parameter('autotune.lead').value, 2.0 * h)
         t_first = t_now + math.ceil(lead / h + k1) * h
@@ -954,7 +1049,7 @@ class TunerNode(Node):
                     if predicted is not None else None
                 # two samples more: by then the command of the last one is in, as a rule
                 self._wait_sim(t_last + 2.0 * h, 'the end of the verification', guard)
-                samples = self._record(t_first - (k1 + 0.5) * h, n, h)
+                samples = self._record(t_first - (k1 + 0.5) * h, n, h, loops.n)
             finally:
                 self._set(restore, 'restoring the setpoints')
         finally:
@@ -988,12 +1083,12 @@ class TunerNode(Node):
             return None
         return guard
 
-    def _record(self, t_start, n, h):
-        """The n paired samples from t_start once all are in (a command may still be on its way)."""
+    def _record(self, t_start, n, h, channels=2):
+        """The n paired samples (of ``channels`` loops) from t_start once all are in (a command may still be on its way)."""
         timeout = self.get_parameter('autotune.stall_timeout').value
         end = time.monotonic() + timeout
         while True:
-            samples = self._paired(t_start, n, h)
+            samples = self._paired(t_start, n, h, channels)
             if samples is not None:
                 return samples
             if self._closing:
@@ -1010,11 +1105,13 @@ class TunerNode(Node):
                               '(the tuner missed messages)')
             time.sleep(0.05)       # pairing the whole record takes a while: leave the executor the time
 
-    def _paired(self, t_start, n, h):
+    def _paired(self, t_start, n, h, channels=2):
         """(t, u, y) of n paired samples from t_start, or None while they are not all in."""
         with self._lock:
             events = list(self._recording or ())
-        samples = pairing.pair_samples(pairing.pairing_order(events))
+        # the states and commands of the loops' length only (a stray message of another plant is skipped)
+        events = [e for e in events if pairing.sample_channels(e[2], e[3]) == channels]
+        samples = pairing.pair_samples(pairing.pairing_order(events), channels)
         t = samples.t
         first = int(np.searchsorted(t, t_start))
         if t.size - first < n:
@@ -1055,8 +1152,8 @@ class TunerNode(Node):
             return ', '.join(f'({p.kp:.4g}, {p.ki:.4g}, {p.kd:.4g})' for p in ev.pids)
 
         def line(label, ev):
-            ms = ev.robustness.ms
-            return f'  {label} {gains(ev)}: Ms {ms[0]:.3f} / {ms[1]:.3f}, IAE {ev.performance.iae_total:.4g}'
+            ms = ' / '.join(f'{v:.3f}' for v in ev.robustness.ms)
+            return f'  {label} {gains(ev)}: Ms {ms}, IAE {ev.performance.iae_total:.4g}'
         lines = [f'designed in {result.elapsed:.1f} s ({result.evaluations} evaluations):',
                  line('old', result.old), line('new', result.new)]
         if result.reference is not None:
