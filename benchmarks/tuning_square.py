@@ -4,7 +4,9 @@ Tuning of n loops: the joint design against the BLT reference on the Ogunnaike-R
 The column's elements (``trms_sim``'s built-in ``or3``, or a plant YAML such as
 ``src/trms_sim/config/or3_ogunnaike_ray.yaml``) as FractionalModel (``true``), or the models
 identified from relay_pid's shipped ``OR3`` relay run (``identified``, ``fracid_ros.core.identification``
-on the noise-free record); the loops as relay_pid's ``OR3`` preset runs them (three P loops,
+on the noise-free record, the elements of ``--lag-pairs`` fitted as two fractional lags in parallel
+with one delay: by default the column's lead-lag g33, which that structure holds exactly; ``--lag-pairs
+''`` fits every element with the single or double fractional pole); the loops as relay_pid's ``OR3`` preset runs them (three P loops,
 h = 0.25).  Compared, loop by loop:
 
 * ``blt``: Luyben's biggest log-modulus PI (Ziegler-Nichols from each paired element's ultimate
@@ -27,7 +29,7 @@ time constants 1-8 s, orders 0.7-1.2, dead times 0.2-2 s; h = 0.1 s, P loops at 
 each against its BLT reference on the same model: how the time grows with n.
 
     python benchmarks/tuning_square.py [--plant or3|PATH.yaml] [--sources true,identified]
-                                       [--ms-max 1.6,2.0] [--structure pid|pi] [--maxiter 60]
+                                       [--lag-pairs g33|''] [--ms-max 1.6,2.0] [--structure pid|pi] [--maxiter 60]
                                        [--scaling 1,2,3,4] [--json PATH]
 """
 
@@ -43,6 +45,7 @@ import time
 
 from fracid_ros.core import tuning
 from fracid_ros.core.identification import identify
+from fracid_ros.core.identification import IdentificationOptions
 from fracid_ros.core.models import FractionalModel
 from fracid_ros.core.record import Record
 import numpy as np
@@ -57,6 +60,9 @@ from trms_sim.linear import LinearPlant
 from trms_sim.linear import plant_spec
 
 SOURCES = ('true', 'identified')
+#: The column's elements fitted as a lag pair by default: g33 = 0.87 (11.61 s + 1) / ((3.89 s + 1)(18.8 s + 1)) e^-s
+#: is exactly two first-order lags in parallel with one delay.
+COLUMN_LAG_PAIRS = ('g33',)
 
 
 def true_models(spec) -> dict:
@@ -66,12 +72,17 @@ def true_models(spec) -> dict:
             for i, row in enumerate(spec.elements) for j, e in enumerate(row)}
 
 
-def identified_models(spec, preset) -> tuple[dict, float, bool]:
-    """The models identified from the preset's relay run on the plant (noise-free): models, seconds, ok."""
+def identified_models(spec, preset, lag_pairs=()) -> tuple[dict, float, bool]:
+    """
+    The models identified from the preset's relay run on the plant (noise-free): models, seconds, ok.
+
+    ``lag_pairs``: the elements fitted as two fractional lags in parallel with one delay
+    (:attr:`IdentificationOptions.lag_pairs`).
+    """
     run = run_loops(LinearPlant(spec.elements, preset['sample_time']), make_controller(preset), preset['duration'],
                     preset['t0'])
     started = time.perf_counter()
-    result = identify(Record.from_dataset_array(run.as_array()))
+    result = identify(Record.from_dataset_array(run.as_array()), IdentificationOptions(lag_pairs=tuple(lag_pairs)))
     return result.models, time.perf_counter() - started, bool(result.ok)
 
 
@@ -113,7 +124,7 @@ def row(label: str, ev: tuning.Evaluation, measured: tuning.Performance, truth: 
     }
 
 
-def run(spec, source: str, ms_values, structure: str, maxiter: int) -> dict:
+def run(spec, source: str, ms_values, structure: str, maxiter: int, lag_pairs=()) -> dict:
     """BLT, the designs, the shipped loops on one model of the plant; each measured on the plant."""
     preset = get_preset('OR3')
     loops = tuning.LoopSettings.from_preset(preset)
@@ -121,7 +132,7 @@ def run(spec, source: str, ms_values, structure: str, maxiter: int) -> dict:
     if source == 'true':
         models = true_models(spec)
     else:
-        models, fit_s, fit_ok = identified_models(spec, preset)
+        models, fit_s, fit_ok = identified_models(spec, preset, lag_pairs)
     truth = true_models(spec)
     started = time.perf_counter()
     reference = tuning.blt(models, loops)
@@ -142,6 +153,7 @@ def run(spec, source: str, ms_values, structure: str, maxiter: int) -> dict:
         measured = tuning.performance(measure(spec, loops, ev.pids, steps), steps, loops)
         rows.append(row(label, ev, measured, tuning.robustness(truth, loops.with_pids(ev.pids)), seconds))
     return {'model': source, 'identification_s': fit_s, 'identification_ok': fit_ok,
+            'lag_pairs': list(lag_pairs) if source == 'identified' else [],
             'models': {k: str(m) for k, m in models.items()}, 'blt_detuning': reference.detuning,
             'blt_lcm_db': reference.lcm, 'blt_ms_max': blt_ms, 'structure': structure, 'maxiter': maxiter,
             'steps': steps.to_dict(), 'rows': rows}
@@ -182,8 +194,9 @@ def scaling(sizes, structure: str, maxiter: int) -> list:
 
 def print_result(res: dict) -> None:
     n = len(res['rows'][0]['ms'])
+    pairs = ', '.join(res.get('lag_pairs') or ()) or 'none'
     fit = '' if res['model'] == 'true' else \
-        f', identified in {res["identification_s"]:.1f} s, ok {res["identification_ok"]}'
+        f', identified in {res["identification_s"]:.1f} s, ok {res["identification_ok"]}, lag pairs {pairs}'
     print(f'OR3 ({res["model"]} model{fit}): steps {res["steps"]["amplitudes"]} every {res["steps"]["segment"]:.1f} s, '
           f'BLT F = {res["blt_detuning"]:.3f} (L_cm {res["blt_lcm_db"]:.2f} dB), '
           f'largest BLT Ms {res["blt_ms_max"]:.3f}')
@@ -213,6 +226,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.strip().split('\n')[0])
     parser.add_argument('--plant', default='or3', help="trms_sim plant name or YAML path (default 'or3')")
     parser.add_argument('--sources', default=','.join(SOURCES), help='models to tune on: true, identified')
+    parser.add_argument('--lag-pairs', default=None, metavar='gIJ,...',
+                        help='elements of the identified model fitted as two fractional lags in parallel with one '
+                             "delay (default for the column: g33, its lead-lag; '' for none)")
     parser.add_argument('--ms-max', default='1.6,2.0', help='Ms limits of the extra designs (comma-separated)')
     parser.add_argument('--structure', choices=('pid', 'pi'), default='pid')
     parser.add_argument('--maxiter', type=int, default=60, help='generations of the search (default 60)')
@@ -224,11 +240,19 @@ def main(argv=None) -> int:
     if len(spec.elements) != 3:
         parser.error(f'{args.plant} has {len(spec.elements)} outputs; the OR3 loops are 3')
     ms_values = [float(v) for v in args.ms_max.split(',') if v]
+    if args.lag_pairs is None:
+        lag_pairs = COLUMN_LAG_PAIRS if args.plant == 'or3' else ()
+    else:
+        lag_pairs = tuple(v for v in args.lag_pairs.replace(',', ' ').split() if v)
+    try:
+        IdentificationOptions(lag_pairs=lag_pairs)
+    except ValueError as exc:
+        parser.error(str(exc))
     out = []
     for source in (v for v in args.sources.split(',') if v):
         if source not in SOURCES:
             parser.error(f'unknown source {source!r}; known: {", ".join(SOURCES)}')
-        res = run(spec, source, ms_values, args.structure, args.maxiter)
+        res = run(spec, source, ms_values, args.structure, args.maxiter, lag_pairs)
         print_result(res)
         out.append(res)
     sizes = [int(v) for v in args.scaling.split(',') if v]
