@@ -260,3 +260,53 @@ def test_autotune_on_the_column_runs_every_stage_on_three_loops(ros_context, nam
           f"(predicted {old['predicted']['iae_total']:.2f}), new {new.get('measured', {}).get('iae_total', math.nan):.2f} "
           f"(predicted {new['predicted']['iae_total']:.2f}); Ms {', '.join(f'{v:.3f}' for v in new['ms'])}; "
           f'wall {wall:.1f} s (sim to {report["sim_end"]:.0f} s)')
+
+
+@pytest.mark.slow   # FRACID_SLOW=1: the fit of the column's relay record is most of its time
+def test_autotune_on_the_column_through_the_recorder_and_the_identifier(ros_context, namespace, spin, wait, call,
+                                                                       tmp_path):
+    # The whole graph: trms_sim's column, relay_pid's OR3 loops, the recorder (M = 512 from t0,
+    # from rest), the identifier (fo1, g33 a lag pair) and the tuner; one autotune call.
+    from fracid_ros.identifier_node import IdentifierNode
+    from fracid_ros.recorder_node import RecorderNode
+    ros = ['--ros-args', '--params-file']
+    config = ROOT / 'src' / 'fracid_ros' / 'config'
+    shipped = flat_parameters(OR3_PID)
+    sim = TrmsSimNode(context=ros_context, namespace=namespace, cli_args=ros + [str(OR3_SIM)])
+    relay_pid = relay_pid_node(ros_context, namespace)
+    recorder = RecorderNode(context=ros_context, namespace=namespace, cli_args=ros + [str(config / 'recorder.yaml')],
+                            parameter_overrides=[Parameter('samples', value=512), Parameter('pre_window', value=300.0),
+                                                 Parameter('bag_directory', value=str(tmp_path))])
+    identifier = IdentifierNode(context=ros_context, namespace=namespace,
+                                cli_args=ros + [str(config / 'identifier.yaml')],
+                                parameter_overrides=[Parameter('structure', value='fo1'),
+                                                     Parameter('lag_pairs', value=['g33'])])
+    tuner = tuner_node(ros_context, namespace, model_source='identifier', auto=False, maxiter=5, segment=60.0,
+                       **{'autotune.retry_period': 0.2, 'autotune.settle_time': 150.0})
+    probe = Probe(ros_context, namespace)
+    with spin(ros_context, [sim, relay_pid, recorder, identifier, tuner, probe]):
+        assert wait(lambda: sim.sim_time >= 1.0, 30.0), f'sim at {sim.sim_time} s'
+        started = time.monotonic()
+        assert call(probe.autotune, Trigger.Request()).success
+        assert wait(lambda: probe.results or probe.last_state()[0] == 'failed', 400.0), probe.states[-3:]
+        wall = time.monotonic() - started
+        assert probe.results, f'no tuning_result; status {probe.states[-3:]}'
+        assert wait(lambda: probe.last_state()[0] != 'autotuning', 5.0)
+        gains = gains_of(relay_pid)
+        setpoints = {k: relay_pid.get_parameter(k).value for k in setpoint_names(3)}
+        state = probe.last_state()[0]
+    result = probe.results[-1]
+    report = result['autotune']
+    old, new = report['old'], report['new']
+    assert [[p[k] for k in GAINS] for p in old['pids']] == [list(v) for v in OR3_OLD.values()]
+    assert old['ratio'] == pytest.approx(1.0, abs=0.15), old
+    assert max(new['ms']) <= 1.6
+    assert setpoints == {k: shipped[k] for k in setpoints}
+    assert report['kept'] and state == 'applied', report['reason']
+    assert new['measured']['iae_total'] < old['measured']['iae_total']
+    for i, loop in enumerate(LOOPS):
+        assert gains[loop] == pytest.approx(tuple(new['pids'][i][k] for k in GAINS))
+    print(f"\nOR3 autotune through the identifier: {state}; measured IAE old {old['measured']['iae_total']:.2f} "
+          f"(predicted {old['predicted']['iae_total']:.2f}), new {new['measured']['iae_total']:.2f} "
+          f"(predicted {new['predicted']['iae_total']:.2f}); Ms {', '.join(f'{v:.3f}' for v in new['ms'])}; "
+          f'wall {wall:.1f} s (sim to {report["sim_end"]:.0f} s)')

@@ -2,19 +2,21 @@
 #
 # The values are the node's defaults; write floats as floats (the parameter types are strict).
 # A design on an arriving model is applied only with apply: true; the autotune measures the old
-# and the new gains on the plant and keeps the better either way.
+# and the new gains on the plant and keeps the better either way.  The same file serves n loops:
+# a model of g11 .. gnn is designed on relay_pid's loop1 .. loopN (its loops must be n; e.g. the
+# column of relay_pid's or3.yaml, loops: 3), steps then holds n values when given.
 /**/tuner:
   ros__parameters:
     relay_pid: relay_pid        # the node whose loops are read and set
     model_source: identifier    # models are taken while only this node publishes `model`
     auto: true                  # design on each new model
     apply: false                # apply such a design when it meets every constraint
-    ms_max: 1.6                 # maximum sensitivity of each loop, the other closed
+    ms_max: 1.6                 # maximum sensitivity of each loop, the others closed
     overshoot_max: 20.0         # % on each loop's own setpoint step
     saturation_max: 0.0         # s an input may sit at a limit; 0.0 = 5 % of a step segment
     structure: pid              # pid | pi
     setpoint_weights: false     # design b and c too
-    # steps: [1.0, 0.5]         # step size per loop in the criterion; unset = relay_pid's setpoint steps
+    # steps: [1.0, 0.5]         # step size per loop in the criterion (n values); unset = relay_pid's setpoint steps
     segment: 0.0                # s per step of the criterion; 0.0 = from the model
     maxiter: 60                 # generations of the search
     seed: 0

@@ -328,7 +328,7 @@ class TunerNode(Node):
                                                                                'a model (auto or tune) that '
                                                                                'meet every constraint'))
         self.declare_parameter('ms_max', 1.6, _described(
-            'maximum sensitivity allowed on each loop, the other loop closed (> 1)', 1.0001, 10.0))
+            'maximum sensitivity allowed on each loop, the other loops closed (> 1)', 1.0001, 10.0))
         self.declare_parameter('overshoot_max', 20.0, _described(
             "overshoot allowed on each loop's own setpoint step, %", 0.0, 1000.0))
         self.declare_parameter('saturation_max', 0.0, _described(
@@ -344,7 +344,7 @@ class TunerNode(Node):
                             'setpoint steps)')).value is None:
             self.set_parameters([Parameter('steps', Parameter.Type.DOUBLE_ARRAY, [])])
         self.declare_parameter('segment', 0.0, _described(
-            'sim s each step of the criterion lasts (0: eight times the slower paired element\'s delay '
+            'sim s each step of the criterion lasts (0: eight times the slowest paired element\'s delay '
             'plus 63 % rise time)', 0.0, 1e6))
         self.declare_parameter('maxiter', 60, ParameterDescriptor(
             description='generations of the differential-evolution search of the gains',
@@ -1072,7 +1072,7 @@ class TunerNode(Node):
 
         def guard(sample):
             k = int(round((sample[0] - t_zero) / h))
-            if k < 0 or k >= y_pred.shape[-1]:
+            if k < 0 or k >= y_pred.shape[-1] or len(sample) != 1 + loops.n:     # not of these loops
                 return None
             for i, m in enumerate(outputs):
                 off = sample[1 + m] - r0[i] - y_pred[i, k]     # r0 by loop, y_pred in loop order
