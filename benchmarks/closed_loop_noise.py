@@ -11,6 +11,7 @@ coefficient a (same variance); ``--noise-model`` sets the identification's optio
     python benchmarks/closed_loop_noise.py [--seeds 5] [--snr 20] [--variant preset|common] [--json OUT]
     python benchmarks/closed_loop_noise.py --plants G1 --seeds 3 --colour 0.9 --noise-model off   # then auto
     python benchmarks/closed_loop_noise.py --plants OR3 --seeds 10 --lag-pair g33    # the 3 x 3 column
+    python benchmarks/closed_loop_noise.py --plants OR3 --seeds 10 --lag-pair g33 --variant staggered3
 """
 
 from __future__ import annotations
@@ -41,7 +42,10 @@ from trms_sim.noise import noise_std_for_snr  # noqa: E402
 
 
 #: Experiment variants: the shipped preset, or one common setpoint step and equal relay heights.
-VARIANTS = {'preset': {}, 'common': {'setpoint': {'step_delay': (0.0, 0.0)}, 'relay': {'height': (0.1, 0.1)}}}
+VARIANTS = {'preset': {}, 'common': {'setpoint': {'step_delay': (0.0, 0.0)}, 'relay': {'height': (0.1, 0.1)}},
+            # the column with its three setpoint steps 60 apart (three steady states, so that each
+            # static gain of y3's paths is determined) and its relays from 330, when all have settled
+            'staggered3': {'setpoint': {'step_delay': (0.0, 60.0, 120.0)}, 't0': 330.0, 'duration': 530.0}}
 
 
 def run(plant: str, noise=None, variant: str = 'preset') -> Record:
@@ -68,7 +72,8 @@ def main() -> int:
     parser.add_argument('--seeds', type=int, default=5)
     parser.add_argument('--snr', type=float, default=20.0)
     parser.add_argument('--variant', choices=sorted(VARIANTS), default='preset',
-                        help='preset: the shipped experiment; common: one common setpoint step, equal relays (0.1)')
+                        help='preset: the shipped experiment; common: one common setpoint step, equal relays (0.1); '
+                             'staggered3: the column (OR3) with its three steps 60 apart')
     parser.add_argument('--colour', type=float, default=0.0,
                         help='AR(1) coefficient of the noise, 0 <= a < 1 (default 0: white)')
     parser.add_argument('--noise-model', choices=('auto', 'off'), help="the identification's noise_model option")
