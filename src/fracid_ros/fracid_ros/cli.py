@@ -25,7 +25,6 @@ import argparse
 import json
 import math
 from pathlib import Path
-import re
 import shlex
 import sys
 import warnings
@@ -408,79 +407,18 @@ def _elements_span(loops: int) -> str:
     return names[0] if loops == 1 else f'{names[0]}..{names[-1]}'
 
 
-#: A model JSON's element key: g<i><j> (one digit each: a record has at most 9 loops).
-_ELEMENT_KEY = re.compile(r'g([1-9])([1-9])')
-
-
 def read_models(path: Path) -> dict:
     """
     The elements of a model JSON by rows: g11, g12, g21, g22, or g11..gcc of a model of c loops.
 
-    :func:`fracid_ros.offline.read_model_json` checks the file and its two-loop part (g11..g22,
-    ``fit``, ...); the elements of a model of more loops are read from the same object, each
-    checked by the same rules (lists of 1 to ``MAX_TERMS`` numbers, a number of seconds, a valid
+    :func:`fracid_ros.offline.read_model_json` checks the file against the schema (every element
+    of the loops its keys name: lists of 1 to ``MAX_TERMS`` numbers, a number of seconds, a valid
     model).
 
-    :raises ModelFileError: what ``read_model_json`` refuses, an element of c loops missing or
-        not a valid model.
+    :raises ModelFileError: what ``read_model_json`` refuses.
     """
-    from fracid_ros.core.errors import InvalidModelError
-    from fracid_ros.core.models import FractionalModel
-    from fracid_ros.core.record import read_regular_file
-    from fracid_ros.offline import MODEL_MAX_BYTES
-    from fracid_ros.offline import ModelFileError
     from fracid_ros.offline import read_model_json
-    models = read_model_json(path)
-    try:
-        data = json.loads(read_regular_file(path, MODEL_MAX_BYTES, 'a model JSON').decode('utf-8'))
-    except (FracidError, ValueError, RecursionError) as exc:      # changed since it was read
-        raise ModelFileError(f'{path} changed while it was read: {_one_line(exc)}') from None
-    loops = max((int(d) for key in data if (m := _ELEMENT_KEY.fullmatch(key)) for d in m.groups()), default=2)
-    if loops == 2:
-        return models
-    missing = [g for g in element_names(loops) if g not in data]
-    if missing:
-        raise ModelFileError(f'{path} is not a model JSON of {loops} loops: {", ".join(missing)} missing; expected '
-                             f'{_elements_span(loops)}')
-    out = {}
-    for g in element_names(loops):
-        if g in models:
-            out[g] = models[g]
-            continue
-        problem = _element_problem(data[g])
-        if problem:
-            raise ModelFileError(f'{path} is not a model JSON: {g}{problem}')
-        try:
-            out[g] = FractionalModel.from_dict(data[g])
-        except InvalidModelError as exc:
-            raise ModelFileError(f'{path}: {g}: {exc}') from None
-    return out
-
-
-def _element_problem(element) -> str:
-    """What is wrong with an element object of the model JSON, as ``.key ...`` ('' for nothing)."""
-    from fracid_ros.offline import MAX_TERMS
-
-    def number(v) -> bool:
-        if not isinstance(v, (int, float)) or isinstance(v, bool):
-            return False
-        try:
-            return math.isfinite(float(v))
-        except OverflowError:       # a JSON integer such as 10**400 is no float
-            return False
-
-    if not isinstance(element, dict):
-        return ' is not an object'
-    for key in ('num_coefficients', 'num_orders', 'den_coefficients', 'den_orders', 'delay'):
-        if key not in element:
-            return f'.{key} is missing'
-    for key in ('num_coefficients', 'num_orders', 'den_coefficients', 'den_orders'):
-        values = element[key]
-        if not (isinstance(values, list) and 1 <= len(values) <= MAX_TERMS and all(number(v) for v in values)):
-            return f'.{key} is {values!r:.40}; expected a list of 1 to {MAX_TERMS} finite numbers'
-    if not number(element['delay']):
-        return f'.delay is {element["delay"]!r:.40}; expected a finite number'
-    return ''
+    return read_model_json(path)
 
 
 def _write_json(path: Path, data) -> None:

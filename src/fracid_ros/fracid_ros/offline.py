@@ -46,7 +46,8 @@ from fracid_ros.core.record import read_regular_file
 import numpy as np
 
 __all__ = ['BAG_SUFFIXES', 'Data', 'ELEMENTS', 'MAX_FILE_BYTES', 'MAX_SAMPLES', 'MAX_TERMS', 'MODEL_MAX_BYTES',
-           'ProgressLine', 'PLANTS', 'compare', 'load_data', 'model_json_problems', 'read_model_json',
+           'ProgressLine', 'PLANTS', 'compare', 'load_data', 'model_elements', 'model_json_problems', 'model_loops',
+           'read_model_json',
            'truth_models']
 
 ELEMENTS = ('g11', 'g12', 'g21', 'g22')
@@ -298,11 +299,25 @@ def _number_problem(value, allow_null: bool = False) -> str | None:
     return None
 
 
+def model_loops(data: dict) -> int:
+    """The number of loops n of a model JSON object: the largest index of its element keys ``gij`` (2 when it has none)."""
+    indices = [int(d) for key in data if isinstance(key, str) and len(key) == 3 and key[0] == 'g'
+               and key[1] in '123456789' and key[2] in '123456789' for d in key[1:]]
+    return max(indices, default=2)
+
+
+def model_elements(data: dict) -> tuple:
+    """The element keys a model JSON object must hold: g11, g12, g21, g22, or g11 .. gnn of n loops."""
+    n = model_loops(data)
+    return tuple(f'g{i + 1}{j + 1}' for i in range(n) for j in range(n))
+
+
 def model_json_problems(data) -> list:
     """
     Return what in ``data`` does not follow the model JSON of ``docs/interfaces.md`` (empty: valid).
 
-    Required: ``g11``, ``g12``, ``g21``, ``g22``, each with ``num_coefficients``,
+    Required: ``g11``, ``g12``, ``g21``, ``g22`` (for a model of n loops, told by its element
+    keys: ``g11`` ... ``gnn``, ``g11`` alone for one loop), each with ``num_coefficients``,
     ``num_orders``, ``den_coefficients``, ``den_orders`` (lists of 1 to :data:`MAX_TERMS`
     numbers) and ``delay`` (a number).  When present, ``fit`` maps ``y1``/``y2`` to ``cost``
     and ``e_t`` (numbers or null), ``samples`` is an integer, ``sample_time`` a number,
@@ -312,7 +327,7 @@ def model_json_problems(data) -> list:
     if not isinstance(data, dict):
         return [f'the file holds a JSON {type(data).__name__}; expected an object with g11, g12, g21, g22']
     problems = []
-    for g in ELEMENTS:
+    for g in model_elements(data):
         element = data.get(g)
         if not isinstance(element, dict):
             problems.append(f'{g} is missing' if element is None else f'{g} is not an object')
@@ -358,7 +373,8 @@ def _short(value) -> str:
 
 def read_model_json(path: str | Path) -> dict:
     """
-    Read the four models of a model JSON (``fracid identify --json``, ``docs/interfaces.md``).
+    Read the models of a model JSON (``fracid identify --json``, ``docs/interfaces.md``): g11, g12,
+    g21, g22, or g11 .. gnn of a model of n loops (one loop: g11).
 
     :raises ModelFileError: the file is missing, is not a regular file, is larger than
         :data:`MODEL_MAX_BYTES`, is not JSON (or nested too deeply to parse), does not follow the
@@ -389,7 +405,7 @@ def read_model_json(path: str | Path) -> dict:
         more = f' (and {len(problems) - 3} more)' if len(problems) > 3 else ''
         raise ModelFileError(f'{path} is not a model JSON: {"; ".join(problems[:3])}{more}')
     models = {}
-    for g in ELEMENTS:
+    for g in model_elements(data):
         try:
             models[g] = FractionalModel.from_dict(data[g])
         except InvalidModelError as exc:

@@ -395,10 +395,11 @@ def test_a_model_of_other_loops_than_the_record_or_with_an_element_missing_is_on
     assert re.search(r'model.json is a model of 3 loop\(s\) \(g11..g33\) and .*g1.csv a record of 2',
                      _one_line_error(capsys))
     data = json.loads(column_run.model.read_text())
-    damages = ((lambda d: d.pop('g23'), r'is not a model JSON of 3 loops: g23 missing; expected g11..g33'),
-               (lambda d: d['g31'].update(delay='x'), r"g31.delay is 'x'; expected a finite number"),
+    damages = ((lambda d: d.pop('g23'), r'is not a model JSON: g23 is missing'),
+               (lambda d: d.pop('g33'), r'is not a model JSON: g33 is missing'),
+               (lambda d: d['g31'].update(delay='x'), r"g31.delay is 'x'; expected a number"),
                (lambda d: d['g13'].pop('delay'), r'g13.delay is missing'),
-               (lambda d: d['g32'].update(num_orders=[]), r'g32.num_orders is \[\]; expected a list of 1 '),
+               (lambda d: d['g32'].update(num_orders=[]), r'g32.num_orders is \[\]; expected a list of numbers'),
                (lambda d: d['g33'].update(den_orders=[0.0, 1.0]), r'g33: den_orders must be strictly decreasing'))
     for change, problem in damages:
         damaged = json.loads(json.dumps(data))
@@ -422,3 +423,20 @@ def test_compare_a_truth_and_a_rest_of_two_loops_refuse_a_record_of_three(column
     with pytest.raises(SystemExit):
         main(['identify', csv, '--rest-before', '0,0,0,0,0'])
     assert 'expected four finite numbers U1,U2,Y1,Y2 (2c numbers U1..Uc,Y1..Yc' in capsys.readouterr().err
+
+
+def test_a_model_json_of_one_or_three_loops_is_read_with_its_own_elements(tmp_path):
+    from fracid_ros.offline import model_json_problems
+    from fracid_ros.offline import read_model_json
+    element = {'num_coefficients': [1.0], 'num_orders': [0.0], 'den_coefficients': [2.0, 1.0],
+               'den_orders': [1.0, 0.0], 'delay': 0.5}
+    one = tmp_path / 'one.json'
+    one.write_text(json.dumps({'g11': element, 'fit': {'y1': {'cost': 1.0, 'e_t': 0.1}}}))
+    assert model_json_problems(json.loads(one.read_text())) == []
+    assert list(read_model_json(one)) == ['g11']
+    three = {f'g{i}{j}': element for i in (1, 2, 3) for j in (1, 2, 3)}
+    assert model_json_problems(three) == []
+    del three['g32']
+    assert model_json_problems(three) == ['g32 is missing']
+    # no element at all: the TITO keys are what is missing
+    assert model_json_problems({'fit': {}})[:2] == ['g11 is missing', 'g12 is missing']
