@@ -378,7 +378,11 @@ def _pct(x) -> str:
 
 def _truth(args):
     from fracid_ros.offline import truth_models
-    return truth_models(plant=args.plant, truth=args.truth)
+    truth = truth_models(plant=args.plant, truth=args.truth)
+    if truth is not None and len(truth) != 4:
+        raise UsageError(f'--truth compares the four elements of a TITO plant; {args.truth} is a model of '
+                         f'{math.isqrt(len(truth))} loop(s)')
+    return truth
 
 
 def _truth_name(args) -> str:
@@ -526,6 +530,9 @@ def _compare(args: argparse.Namespace, argv) -> int:
     result = None
     if args.model is not None:
         candidates[OURS] = read_model_json(args.model)
+        if len(candidates[OURS]) != 4:
+            raise UsageError(f'fracid compare compares the four elements of a TITO plant; {args.model} is a model of '
+                             f'{math.isqrt(len(candidates[OURS]))} loop(s)')
         labels[OURS] = f'fracid ({args.model.name})'
         converged[OURS] = True
     else:

@@ -440,3 +440,14 @@ def test_a_model_json_of_one_or_three_loops_is_read_with_its_own_elements(tmp_pa
     assert model_json_problems(three) == ['g32 is missing']
     # no element at all: the TITO keys are what is missing
     assert model_json_problems({'fit': {}})[:2] == ['g11 is missing', 'g12 is missing']
+
+
+def test_compare_refuses_a_model_or_a_truth_that_is_not_of_two_loops(g1_csv, tmp_path, capsys):
+    element = {'num_coefficients': [1.0], 'num_orders': [0.0], 'den_coefficients': [2.0, 1.0],
+               'den_orders': [1.0, 0.0], 'delay': 0.5}
+    three = tmp_path / 'three.json'
+    three.write_text(json.dumps({f'g{i}{j}': element for i in (1, 2, 3) for j in (1, 2, 3)}))
+    assert main(['compare', str(g1_csv), '--truth', str(three)]) == 2
+    assert 'three.json is a model of 3 loop(s)' in _one_line_error(capsys)
+    assert main(['compare', str(g1_csv), '--plant', 'g1', '--model', str(three)]) == 2
+    assert 'compares the four elements of a TITO plant; ' in _one_line_error(capsys)
