@@ -24,6 +24,7 @@ import time
 
 from fracid_ros.core.identification import identify
 from fracid_ros.core.metrics import frequency_error
+from fracid_ros.core.metrics import static_gain_error
 from fracid_ros.core.record import Record
 import numpy as np
 from relay_pid.control import PidController
@@ -81,16 +82,22 @@ def errors(result, elements) -> list:
     return [frequency_error(result.models[f'g{i + 1}{j + 1}'], elements[i][j]) for i in range(n) for j in range(n)]
 
 
+def gain_errors(result, elements) -> list:
+    n = len(elements)
+    return [static_gain_error(result.models[f'g{i + 1}{j + 1}'], elements[i][j]) for i in range(n) for j in range(n)]
+
+
 def run_one(name, elements, record, structure='fo1', lag_pairs=()) -> dict:
     started, cpu = time.perf_counter(), time.process_time()
     result = identify(record, structure=structure, lag_pairs=lag_pairs)
     elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu
     e = errors(result, elements)
+    gain = gain_errors(result, elements)
     row = {'case': name, 'n': len(elements), 'seconds': elapsed, 'cpu_seconds': cpu, 'ok': result.ok,
            'evaluations': sum(f.evaluations for f in result.fits.values()), 'worst_e_f': max(e),
-           'e_f': e, 'reasons': result.reasons}
+           'e_f': e, 'static_gain_error': gain, 'reasons': result.reasons}
     print(f'{name:>12}  n={len(elements)}  {elapsed:6.1f} s ({cpu:6.1f} s CPU)  ok={str(result.ok):5}  '
-          f'worst e_f {max(e):8.3f} %', flush=True)
+          f'worst e_f {max(e):8.3f} %, static gain {max(gain):8.3f} %', flush=True)
     return row
 
 
