@@ -70,13 +70,14 @@ def model_event(node_name, plant='or3'):
 
 
 class Probe(Node):
-    def __init__(self, context, namespace):
+    def __init__(self, context, namespace, publishes_model=True):
         super().__init__('probe', context=context, namespace=namespace)
         self.lock = threading.Lock()
         self.results = []
         self.states = []
         self.experiment = []
-        self.model_pub = self.create_publisher(ParameterEvent, 'model', LATCHED)
+        # (the tuner drops every model while a node other than model_source publishes the topic)
+        self.model_pub = self.create_publisher(ParameterEvent, 'model', LATCHED) if publishes_model else None
         self.create_subscription(String, 'tuning_result', self._on_result, LATCHED)
         self.create_subscription(DiagnosticArray, 'tuning_status', self._on_status, LATCHED)
         self.create_subscription(DiagnosticArray, 'experiment_status', self._on_experiment, LATCHED)
@@ -266,7 +267,9 @@ def test_autotune_on_the_column_runs_every_stage_on_three_loops(ros_context, nam
 def test_autotune_on_the_column_through_the_recorder_and_the_identifier(ros_context, namespace, spin, wait, call,
                                                                        tmp_path):
     # The whole graph: trms_sim's column, relay_pid's OR3 loops, the recorder (M = 512 from t0,
-    # from rest), the identifier (fo1, g33 a lag pair) and the tuner; one autotune call.
+    # from rest), the identifier (fo1, g33 a lag pair) and the tuner; one autotune call.  The fit
+    # runs in the identifier's worker thread (fit_process false): a lag pair's result does not
+    # cross to a child process (its band's model is a local function that pickle refuses).
     from fracid_ros.identifier_node import IdentifierNode
     from fracid_ros.recorder_node import RecorderNode
     ros = ['--ros-args', '--params-file']
@@ -280,10 +283,11 @@ def test_autotune_on_the_column_through_the_recorder_and_the_identifier(ros_cont
     identifier = IdentifierNode(context=ros_context, namespace=namespace,
                                 cli_args=ros + [str(config / 'identifier.yaml')],
                                 parameter_overrides=[Parameter('structure', value='fo1'),
-                                                     Parameter('lag_pairs', value=['g33'])])
+                                                     Parameter('lag_pairs', value=['g33']),
+                                                     Parameter('fit_process', value=False)])
     tuner = tuner_node(ros_context, namespace, model_source='identifier', auto=False, maxiter=5, segment=60.0,
                        **{'autotune.retry_period': 0.2, 'autotune.settle_time': 150.0})
-    probe = Probe(ros_context, namespace)
+    probe = Probe(ros_context, namespace, publishes_model=False)
     with spin(ros_context, [sim, relay_pid, recorder, identifier, tuner, probe]):
         assert wait(lambda: sim.sim_time >= 1.0, 30.0), f'sim at {sim.sim_time} s'
         started = time.monotonic()
