@@ -21,6 +21,8 @@ from fracid_ros import bag_io
 from fracid_ros.core.identification import ELEMENTS
 from fracid_ros.core.metrics import frequency_error
 from fracid_ros.core.models import FractionalModel
+from fracid_ros.demo import _Watcher
+from rosgraph_msgs.msg import Clock
 from trms_sim.linear import plant_spec
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -78,3 +80,32 @@ def test_the_demo_on_g1_prints_four_models_and_leaves_the_bag_and_the_model_json
     assert re.search(r'stages: start-up [\d.]+ s; simulator up [\d.]+ s; '
                      r'lockstep to t0 [\d.]+ s \(\d+ samples/s\); '
                      r'experiment recorded [\d.]+ s; dataset to model [\d.]+ s', out), out
+
+
+def test_the_demo_takes_clock_only_when_it_reads_the_sim_time_and_times_the_lockstep_from_sample_0(
+        ros_context):
+    # Each /clock woke the demo's spinning executor, once per sample: 0.6-1.2 ms of CPU per
+    # sample, 15-20 % of what the graph took on two cores.  And the lockstep rate to t0 was
+    # counted from the simulator's process start (2-7 s of imports, discovery and start hold).
+    watcher = _Watcher(ros_context, '/demo_settings')
+    try:
+        assert '/clock' not in {sub.topic_name for sub in watcher.node.subscriptions}
+        (clock,) = watcher.clock_node.subscriptions
+        assert clock.topic_name == '/clock' and clock.qos_profile.depth == 1
+        assert watcher.sim_now() == -1.0 and watcher.first_clock is None
+
+        def clock_at(sim):
+            msg = Clock()
+            msg.clock.sec, msg.clock.nanosec = int(sim), int(round((sim % 1.0) * 1e9))
+            watcher._on_clock(msg)
+
+        clock_at(25.0)                          # the first taken: sample 100 of 0.25 s
+        seen_at = watcher.first_clock[0]
+        clock_at(200.0)                         # sample 800
+        first, rate = watcher.since_first_clock(seen_at + 1.4, 0.25)
+        assert rate == pytest.approx(700 / 1.4)
+        assert first == pytest.approx(seen_at - 100 / rate)    # sample 0, put back at that rate
+    finally:
+        watcher.clock_executor.shutdown()
+        watcher.clock_node.destroy_node()
+        watcher.node.destroy_node()

@@ -168,6 +168,7 @@ class _Watcher:
     def __init__(self, context, namespace: str):
         from diagnostic_msgs.msg import DiagnosticArray
         from rcl_interfaces.msg import ParameterEvent
+        from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
@@ -187,8 +188,14 @@ class _Watcher:
             self.node.create_subscription(DiagnosticArray, topic, self._status(topic), latched)
         self.node.create_subscription(ParameterEvent, 'model', self._on_model, latched)
         self.node.create_subscription(String, 'model_summary', self._on_summary, latched)
-        self.node.create_subscription(Clock, '/clock', self._on_clock, QoSProfile(
+        # /clock comes with every sample: on the spinning executor each one woke the demo (0.6-1.2
+        # ms of CPU per sample, 15-20 % of what the graph took on two cores).  On a node of its
+        # own, spun only when the demo reads the sim time, the latest one is taken (depth 1).
+        self.clock_node = Node('demo_clock', context=context, namespace=namespace)
+        self.clock_node.create_subscription(Clock, '/clock', self._on_clock, QoSProfile(
             depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self.clock_executor = SingleThreadedExecutor(context=context)
+        self.clock_executor.add_node(self.clock_node)
         self.start_client = self.node.create_client(Trigger, 'start_experiment')
         self.trigger = Trigger
 
@@ -214,6 +221,11 @@ class _Watcher:
         self.sim_time = msg.clock.sec + msg.clock.nanosec * 1e-9
         if self.first_clock is None:
             self.first_clock = (time.monotonic(), self.sim_time)
+
+    def sim_now(self) -> float:
+        """The sim time of the latest ``/clock`` message (-1 before any); from the main thread."""
+        self.clock_executor.spin_once(timeout_sec=0.0)
+        return self.sim_time
 
     def since_first_clock(self, now: float, sample_time: float) -> tuple[float, float]:
         """
@@ -397,7 +409,7 @@ def main(argv: list[str] | None = None) -> int:
         started = time.monotonic()
         startup = started - began
         last_report = 0.0
-        while watcher.sim_time < experiment.start_at:
+        while watcher.sim_now() < experiment.start_at:
             alive_or_raise()
             now = time.monotonic()
             if now - last_report > 2.0 and watcher.first_clock is not None:
@@ -416,6 +428,7 @@ def main(argv: list[str] | None = None) -> int:
         if not answer.success:
             raise RuntimeError(f'start_experiment refused: {answer.message}')
         called = time.monotonic()
+        watcher.sim_now()
         # The simulator's start (its process, the graph's match, the start hold) is a stage of
         # its own, and the lockstep rate counts from the first sample: from the process start,
         # 2-7 s of start made the column's 800 samples to t0 read a tenth of the TRMS's rate.
@@ -429,6 +442,7 @@ def main(argv: list[str] | None = None) -> int:
         aborted_at = None
         while watcher.model is None:
             alive_or_raise()
+            watcher.sim_now()
             ident = watcher.last('identification_status')
             if ident is not None and ident[1] == 'failed':
                 raise RuntimeError(f"identification failed: {ident[2].get('reason', '')}")
@@ -461,6 +475,7 @@ def main(argv: list[str] | None = None) -> int:
                     procs[name].send_signal(signal.SIGINT)
                 for name in ('trms_sim', 'relay_pid'):
                     procs[name].wait(timeout=15.0)
+                watcher.sim_now()
                 _say(f'experiment recorded; simulator and controller stopped at sim t = '
                      f'{watcher.sim_time:.1f} s')
             time.sleep(0.05)
@@ -515,12 +530,14 @@ def main(argv: list[str] | None = None) -> int:
                 proc.kill()
                 proc.wait()
         executor.shutdown()
+        watcher.clock_executor.shutdown()
         # The spinning thread leaves its wait once the executor is shut down, and is joined
         # before the node and the context go: the demo aborted at exit (std::terminate, after
         # its models were printed) in two of three runs on a machine short of CPU, most likely
         # with this daemon thread still inside rcl.
         spinner.join(timeout=5.0)
         watcher.node.destroy_node()
+        watcher.clock_node.destroy_node()
         rclpy.try_shutdown(context=context)
         logs.cleanup()
     return code
