@@ -5,9 +5,9 @@ The column's elements (``trms_sim``'s built-in ``or3``, or a plant YAML such as
 ``src/trms_sim/config/or3_ogunnaike_ray.yaml``) as FractionalModel (``true``), or the models
 identified from relay_pid's shipped ``OR3`` relay run (``identified``, ``fracid_ros.core.identification``
 on the noise-free record, the elements of ``--lag-pairs`` fitted as two fractional lags in parallel
-with one delay: by default the column's lead-lag g33, which that structure holds exactly; ``--lag-pairs
-''`` fits every element with the single or double fractional pole); the loops as relay_pid's ``OR3`` preset runs them (three P loops,
-h = 0.25).  Compared, loop by loop:
+with one delay: by default the column's lead-lag g33, which that structure holds exactly;
+``--lag-pairs ''`` fits every element with the single or double fractional pole); the loops as
+relay_pid's ``OR3`` preset runs them (three P loops, h = 0.25).  Compared, loop by loop:
 
 * ``blt``: Luyben's biggest log-modulus PI (Ziegler-Nichols from each paired element's ultimate
   point, detuned by a common F until L_cm^max = 2n = 6 dB on the sampled model);

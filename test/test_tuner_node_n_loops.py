@@ -257,8 +257,9 @@ def test_autotune_on_the_column_runs_every_stage_on_three_loops(ros_context, nam
     else:
         assert state == 'restored' and report['restored'], report['reason']
         assert gains == OR3_OLD
+    new_iae = new.get('measured', {}).get('iae_total', math.nan)
     print(f"\nOR3 autotune: {state}; measured IAE old {old['measured']['iae_total']:.2f} "
-          f"(predicted {old['predicted']['iae_total']:.2f}), new {new.get('measured', {}).get('iae_total', math.nan):.2f} "
+          f"(predicted {old['predicted']['iae_total']:.2f}), new {new_iae:.2f} "
           f"(predicted {new['predicted']['iae_total']:.2f}); Ms {', '.join(f'{v:.3f}' for v in new['ms'])}; "
           f'wall {wall:.1f} s (sim to {report["sim_end"]:.0f} s)')
 

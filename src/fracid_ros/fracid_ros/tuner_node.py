@@ -1084,7 +1084,7 @@ class TunerNode(Node):
         return guard
 
     def _record(self, t_start, n, h, channels=2):
-        """The n paired samples (of ``channels`` loops) from t_start once all are in (a command may still be on its way)."""
+        """The n paired samples of ``channels`` loops from t_start once all are in (a command may be on its way)."""
         timeout = self.get_parameter('autotune.stall_timeout').value
         end = time.monotonic() + timeout
         while True:
