@@ -7,10 +7,11 @@ loops at 0.3-0.6 of the own path's gain, setpoints stepped at 2 s, relays of dis
 (0.1-0.3) from t0 = 60 s, a 120 s window at 0.1 s, no noise.  ``--column`` also runs the
 Ogunnaike-Ray column (``or3``, its g33 with a zero) and its variant with g33 a first-order lag,
 under relay_pid's ``OR3`` preset, and the published column again with g33 fitted as a lag pair
-(``lag_pairs=('g33',)``) under the single pole and under ``auto``.  Printed per record: the fit time, the verdict, the worst e_f
-over the n^2 elements; per n: how many records are ok, how many ok ones are within 1 %, how
-many worse than 10 % are ok (none should be), and the median fit time per output against the
-TITO records' in the same run.
+(``lag_pairs=('g33',)``) under the single pole and under ``auto``.  Printed per record: the fit
+time (wall and CPU), the verdict, the worst e_f and static-gain error over the n^2 elements; per
+n: how many records are ok, how many ok ones are within 1 %, how many worse than 10 % are ok
+(none should be), and the median fit time per output and of the whole fit against the TITO
+records' in the same run.
 
     python benchmarks/square.py [--sizes 1 2 3 4] [--seeds 8] [--column] [--json OUT]
 """

@@ -300,7 +300,7 @@ def _number_problem(value, allow_null: bool = False) -> str | None:
 
 
 def model_loops(data: dict) -> int:
-    """The number of loops n of a model JSON object: the largest index of its element keys ``gij`` (2 when it has none)."""
+    """The loops n of a model JSON object: the largest index of its element keys ``gij`` (2 when it has none)."""
     indices = [int(d) for key in data if isinstance(key, str) and len(key) == 3 and key[0] == 'g'
                and key[1] in '123456789' and key[2] in '123456789' for d in key[1:]]
     return max(indices, default=2)

@@ -46,7 +46,8 @@ def test_parallel_is_the_sum_of_the_two_models_as_one_ratio():
 
 def test_parallel_models_must_share_their_delay():
     with pytest.raises(InvalidModelError, match='share their delay; got 0.4 and 1.0'):
-        FractionalModel.parallel(FractionalModel.single_pole(1, 2, 1, 1, 0.4), FractionalModel.single_pole(1, 3, 1, 1, 1.0))
+        FractionalModel.parallel(FractionalModel.single_pole(1, 2, 1, 1, 0.4),
+                                 FractionalModel.single_pole(1, 3, 1, 1, 1.0))
 
 
 @pytest.mark.parametrize('bad, match', [(('g3',), "unknown element 'g3'"), (('g11', 'g11'), 'names an element twice')])

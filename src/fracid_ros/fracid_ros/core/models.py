@@ -125,7 +125,8 @@ class FractionalModel:
         return cls((b0,), (0.0,), (a2, a1, a0), (l2, l1, 0.0), delay, structure='fo2')
 
     @classmethod
-    def parallel(cls, first: 'FractionalModel', second: 'FractionalModel', structure: str = 'general') -> 'FractionalModel':
+    def parallel(cls, first: 'FractionalModel', second: 'FractionalModel',
+                 structure: str = 'general') -> 'FractionalModel':
         r"""
         The sum of two models with the same delay as one ratio: :math:`(N_1 D_2 + N_2 D_1) / (D_1 D_2)\, e^{-Ls}`.
 

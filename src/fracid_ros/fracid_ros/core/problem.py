@@ -707,7 +707,8 @@ class OutputProblem:
         for j, k in tied.items():
             if not (0 <= j < len(paths) and 0 <= k < len(paths)) or j == k or k in tied:
                 raise ValueError(f'tied must map a path to another, untied path of the {len(paths)}; got {tied!r}')
-            if ('delay' in paths[j].names) != ('delay' in paths[k].names) or paths[j].fixed_delay != paths[k].fixed_delay:
+            free = ('delay' in paths[j].names, 'delay' in paths[k].names)
+            if free[0] != free[1] or paths[j].fixed_delay != paths[k].fixed_delay:
                 raise ValueError(f'paths {j} and {k} are tied by their delay, which both must have free or fixed alike')
         return tied
 
@@ -749,7 +750,7 @@ class OutputProblem:
         return tuple(x[..., self._slots[j]] for j in range(len(self.paths)))
 
     def join(self, parts) -> np.ndarray:
-        """The joint vector of the paths' full parameter vectors (inverse of :meth:`split`; a tied path's delay dropped)."""
+        """The joint vector of the paths' full parameter vectors (inverse of :meth:`split`; tied delays once)."""
         parts = [np.asarray(p, dtype=float) for p in parts]
         lead = np.broadcast_shapes(*[p.shape[:-1] for p in parts])
         x = np.empty(lead + (self.size,))

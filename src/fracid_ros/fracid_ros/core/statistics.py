@@ -295,7 +295,10 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
 
 
 def gain_columns(problem: OutputProblem, q: int) -> np.ndarray:
-    """Where each path's gain sits among the covariance's columns: path by path, its gain, its own parameters, its q - 1 input levels."""
+    """
+    Where each path's gain sits among the covariance's columns (path by path: its gain, its own
+    parameters, its q - 1 input levels).
+    """
     sizes = [1 + len(problem.own_names(j)) + q - 1 for j in range(len(problem.paths))]
     return np.concatenate([[0], np.cumsum(sizes)])[:-1].astype(int)
 
