@@ -136,3 +136,16 @@ def test_the_command_line_and_the_identifier_node_set_lag_pairs():
     assert options_from_parameters({}).lag_pairs == ()
     with pytest.raises(ValueError, match="lag_pairs names an unknown element 'x'"):
         options_from_parameters({'lag_pairs': ['x']})
+
+
+def test_a_lag_pair_result_crosses_to_a_child_process_and_back(lead_lag_record):
+    import pickle
+    _, record = lead_lag_record
+    result = identify(record, structure='fo1', lag_pairs=('g11',))
+    back = pickle.loads(pickle.dumps(result))
+    w = np.array([0.05, 0.5])
+    assert np.array_equal(back.band_radius('g11', w), result.band_radius('g11', w))
+    # two near-equal orders are printed apart
+    text = result.models['g11'].format()
+    orders = [term.split('s^')[1] for term in text.split('/')[1].split(' + ') if 's^' in term]
+    assert len(set(orders)) == len(orders)

@@ -743,6 +743,30 @@ def _whitened(candidate: _Candidate, i: int, options: IdentificationOptions, noi
     return best, info
 
 
+@dataclass(frozen=True)
+class LagPairModel:
+    """
+    The model of a lag pair from its parameters ``(K1, theta1, K2, theta2)`` (the second lag's own
+    ones: a tied delay is the first's), as its band and the result's covariances need it.
+
+    A class, not a closure, so that a result crosses to the fit's child process and back.
+    """
+
+    first: PathStructure
+    second: PathStructure
+    first_size: int
+    tied: bool
+
+    def __call__(self, p) -> FractionalModel:
+        p = np.asarray(p, dtype=float)
+        lead = p[1:1 + self.first_size]
+        rest = p[2 + self.first_size:]
+        if self.tied:
+            rest = np.append(rest, lead[self.first.names.index('delay')])
+        return FractionalModel.parallel(self.first.model(float(p[0]), lead),
+                                        self.second.model(float(p[1 + self.first_size]), rest), structure='fo1+fo1')
+
+
 def _band(candidate: _Candidate, j: int, block_width: float, second: int | None = None):
     """
     Element j of the candidate's output: its model, parameter covariance and 95 % band.
@@ -768,17 +792,8 @@ def _band(candidate: _Candidate, j: int, block_width: float, second: int | None 
         own = [len(problem.own_names(k)) for k in (j, second)]
         index = [c for k, size in zip((j, second), own) for c in range(starts[k], starts[k] + 1 + size)]
         cov = stats['cov'][np.ix_(index, index)]
+        model_of = LagPairModel(path, problem.paths[second], own[0], second in problem.tied)
         other = problem.paths[second]
-        tied = second in problem.tied
-
-        def model_of(p):
-            lead = np.asarray(p[1:1 + own[0]], dtype=float)
-            rest = np.asarray(p[2 + own[0]:], dtype=float)
-            if tied:
-                rest = np.append(rest, lead[path.names.index('delay')])
-            return FractionalModel.parallel(path.model(float(p[0]), lead), other.model(float(p[1 + own[0]]), rest),
-                                            structure='fo1+fo1')
-
         values = np.concatenate([[gain], theta[:own[0]],
                                  [float(stats['gains'][second])], stats['params'][second][:own[1]]])
         model = model_of(values)

@@ -217,15 +217,21 @@ class FractionalModel:
     def format(self, name: str = 'G', digits: int = 4) -> str:
         """Plain-text form in the paper's notation, e.g. ``g11(s) = 12.67 / (17.01 s^0.952 + 0.95) e^(-0.84 s)``."""
         def poly(coeffs, orders):
+            # orders that differ beyond the digits shown (a lag pair's two near-integer orders)
+            # are printed with as many more as tell them apart
+            places = digits
+            while places < 15 and len({f'{o:.{places}g}' for o in orders}) < len(orders):
+                places += 1
             terms = []
             for c, o in zip(coeffs, orders):
                 cs = f'{c:.{digits}g}'
+                text = f'{o:.{places}g}'
                 if o == 0:
                     terms.append(cs)
                 elif o == 1:
                     terms.append(f'{cs} s')
                 else:
-                    terms.append(f'{cs} s^{o:.{digits}g}')
+                    terms.append(f'{cs} s^{text}')
             text = ' + '.join(terms).replace('+ -', '- ')
             return f'({text})' if len(terms) > 1 else text
         out = f'{name}(s) = {poly(self.num_coefficients, self.num_orders)} / ' \
