@@ -328,10 +328,14 @@ def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage
         thetas.append(theta)
         responses.append(r)
     ok = [np.all(np.isfinite(r), -1) for r in responses]
+    weighted = None
     if len(coarse.paths) == 2:
         starts = _pair_starts(coarse, thetas, responses, ok, options.local_starts, seeds)
     else:
-        starts = _greedy_starts(coarse, thetas, responses, ok, options.local_starts, seeds)
+        # every candidate weighed once (the noise filter and the level projection), scored many times
+        with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
+            weighted = [coarse.weighted(r[k]) for r, k in zip(responses, ok)]
+        starts = _greedy_starts(coarse, thetas, weighted, ok, options.local_starts, seeds)
     if not starts:
         raise IdentificationError(f'{label}: no candidate model gives a finite response; '
                                   f'check the bounds and the block width')
@@ -359,7 +363,8 @@ def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage
                 screened = (coarse.pair_costs(responses[0][ok[0]], r_other)[:, 0] if j == 0
                             else coarse.pair_costs(r_other, responses[1][ok[1]])[0])
             else:
-                screened = coarse.conditional_costs(responses[j][ok[j]], fixed)
+                with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
+                    screened = coarse._conditional_costs(weighted[j], [coarse.weighted(r) for r in fixed])
             cands = thetas[j][ok[j]][np.argsort(screened)[:per_path]]
             parts = [np.repeat(part[None], len(cands), 0) for part in own]
             parts[j] = cands
@@ -425,7 +430,7 @@ def _distinct_pairs(costs: np.ndarray, count: int) -> list:
     return pairs
 
 
-def _greedy_starts(coarse: OutputProblem, thetas: list, responses: list, ok: list, count: int, seeds) -> list:
+def _greedy_starts(coarse: OutputProblem, thetas: list, weighted: list, ok: list, count: int, seeds) -> list:
     r"""
     Starts for an output with n != 2 paths, after the seeds: pair screening, completed greedily.
 
@@ -440,16 +445,14 @@ def _greedy_starts(coarse: OutputProblem, thetas: list, responses: list, ok: lis
     screenings and :math:`n^2 (n - 1)^2 / 4` screenings of N candidates per start kept, instead of
     :math:`N^n` costs.  One path alone (n = 1) is screened candidate by candidate.  The
     re-screening rounds of :func:`_fit_on_grid` then move each path against the others'
-    refined responses.
+    refined responses.  ``weighted``: each path's valid candidates' responses, weighted and
+    level-projected (:meth:`OutputProblem.weighted`), in the order of ``ok``.
     """
     n = len(coarse.paths)
     valid = [np.flatnonzero(k) for k in ok]
     starts = list(seeds or [])
     if any(v.size == 0 for v in valid):
         return starts
-    # every candidate weighed once (the noise filter and the level projection), scored many times
-    with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
-        weighted = [coarse.weighted(responses[j][valid[j]]) for j in range(n)]
     # where each candidate sits among its path's valid ones
     position = [dict(zip(v.tolist(), range(v.size))) for v in valid]
     if n == 1:
