@@ -55,6 +55,7 @@ class Experiment:
     window: float               # s of relay after t0 (the preset's)
     sample_time: float
     pre_window: float           # s before t0 the recorder keeps
+    lag_pairs: tuple = ()       # the identifier's lag_pairs: elements known to hold a zero
 
     @property
     def samples(self) -> int:
@@ -74,9 +75,12 @@ def shipped_experiment(name: str) -> Experiment:
     # From 3 s before the first probe step (the operating point is settled there), or from the
     # rest at t = 0 (with room for a call that comes a little after t0: the whole record).
     pre_window = t0 - (min(probes) - 3.0) if probes else t0 + 60.0
+    # The column's published g33 is a lead-lag, 0.87 (11.61 s + 1) e^-s / ((3.89 s + 1)(18.8 s + 1)):
+    # neither pole structure holds its zero, two lags in parallel do (README, "Plants of n loops").
+    lag_pairs = ('g33',) if name == 'or3' else ()
     return Experiment(plant=name, controller_config=f'{name}.yaml', start_at=t0,
                       window=float(preset['window']), sample_time=float(preset['sample_time']),
-                      pre_window=pre_window)
+                      pre_window=pre_window, lag_pairs=lag_pairs)
 
 
 def described_experiment(plant: pathlib.Path, controller: pathlib.Path, t0: float,
@@ -127,6 +131,9 @@ def node_commands(experiment: Experiment, args: argparse.Namespace) -> dict[str,
         identifier += ['-p', f'structure:={args.structure}']
     if args.samples:
         identifier += ['-p', f'samples:={args.samples}']
+    lag_pairs = experiment.lag_pairs if args.lag_pair is None else tuple(args.lag_pair)
+    if lag_pairs:
+        identifier += ['-p', f'lag_pairs:=[{",".join(lag_pairs)}]']
     recorder = [_executable('fracid_ros', 'recorder'), *ros,
                 '--params-file', str(_share('fracid_ros') / 'config' / 'recorder.yaml'),
                 '-p', f'samples:={experiment.samples}',
@@ -326,6 +333,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the identifier's model structure (default: its config, auto)")
     parser.add_argument('--samples', type=int, default=None,
                         help="the identifier's criterion blocks M (default: one per sample)")
+    parser.add_argument('--lag-pair', action='append', default=None, metavar='gIJ',
+                        help="an element the identifier fits as two lags in parallel (its lag_pairs; "
+                             "repeatable; default: g33 for or3, none for the others)")
     parser.add_argument('--snr', type=float, default=None, help='measurement noise, SNR in dB')
     parser.add_argument('--seed', type=int, default=0, help='noise seed')
     parser.add_argument('--namespace', default=None, help='graph namespace (default: /<plant>)')

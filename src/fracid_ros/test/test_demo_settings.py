@@ -53,3 +53,15 @@ def test_bad_demo_arguments_are_one_line_usage_errors(argv, message, capsys):
 def test_the_defaults_are_the_trms_in_lockstep_into_bags():
     args = build_parser().parse_args([])
     assert (args.plant, args.mode, str(args.bag_directory)) == ('trms', 'lockstep', 'bags')
+
+
+def test_the_column_is_identified_with_its_g33_as_a_lag_pair_and_the_others_with_none(tmp_path):
+    from fracid_ros.demo import node_commands
+    assert shipped_experiment('or3').lag_pairs == ('g33',)
+    assert shipped_experiment('g1').lag_pairs == ()
+    for argv, plant, expected in ((['--plant', 'or3'], 'or3', ['lag_pairs:=[g33]']),
+                                  (['--plant', 'g1'], 'g1', []),
+                                  (['--plant', 'g1', '--lag-pair', 'g21'], 'g1', ['lag_pairs:=[g21]'])):
+        args = build_parser().parse_args(argv + ['--bag-directory', str(tmp_path)])
+        identifier = node_commands(shipped_experiment(plant), args)['identifier']
+        assert [a for a in identifier if a.startswith('lag_pairs')] == expected
