@@ -35,7 +35,7 @@ its safe commands disturbed the loops).  In the same profile every participant a
 every :data:`ANNOUNCEMENT_PERIOD_NS` instead of every 3 s.  A participant that starts late (the
 demo's simulator, started last) often learns of those already running only from their next
 announcement: measured on one host with four participants running, a fifth had matched all four
-within 0.45 s in 4 of 8 starts, and only after 1.3-3.1 s in the other 4; with announcements
+within 0.45 s in 5 of 8 starts, and only after 1.3-3.1 s in the other 3; with announcements
 every 0.25 s, within 0.6 s in 10 of 10.
 
 The same file is in each package (trms_sim, relay_pid, fracid_ros are installed separately);
