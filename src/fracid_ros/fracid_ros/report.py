@@ -387,7 +387,15 @@ def write_identify_report(directory, data, result, *, truth: dict | None = None,
               f'{result.elapsed:.2f} s',
               (f'- corr(u1, u2) over the window: {result.input_correlation:.3f}' if c == 2 else
                f'- The most correlated pair of the {c} inputs over the window: corr {result.input_correlation:.3f}'),
-              '', '## Models (paper notation)', '', '```text']
+              '']
+    if result.input_correlations:
+        # the identifiability of n paths per output: how the inputs move together over the window
+        lines += ['| corr over the window | ' + ' | '.join(f'u{k + 1}' for k in range(c)) + ' |',
+                  '|---|' + '---|' * c]
+        lines += [f'| u{j + 1} | ' + ' | '.join(f'{v:.3f}' for v in row) + ' |'
+                  for j, row in enumerate(result.input_correlations)]
+        lines += ['']
+    lines += ['## Models (paper notation)', '', '```text']
     lines += [result.models[g].format(g) for g in elements]
     lines += ['```', '', '## Fit', '',
               '| output | structure | fit % | e_t (eq. 35) | J (criterion) | path correlation | converged |',

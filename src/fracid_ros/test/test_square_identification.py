@@ -108,6 +108,12 @@ def test_the_nine_elements_of_a_three_by_three_column_come_from_one_relay_run():
     assert set(data['fit']) == {'y1', 'y2', 'y3'}
     assert len(result.summary().splitlines()) >= 9 and result.summary().startswith('g11(s) = ')
     assert all(f.fit_percent > 99.9 for f in result.fits.values())
+    # the inputs' correlation matrix over the window: symmetric, unit diagonal, its largest
+    # entry the pair that input_correlation names
+    corr = np.array(data['diagnostics']['input_correlations'])
+    assert corr.shape == (3, 3) and np.allclose(corr, corr.T) and np.allclose(np.diag(corr), 1.0)
+    off = np.abs(corr - np.eye(3))
+    assert off.max() == pytest.approx(abs(result.input_correlation))
 
 
 @pytest.mark.parametrize('n, seed', [(1, 0), (3, 2), (3, 3)])

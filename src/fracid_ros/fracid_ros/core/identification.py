@@ -306,6 +306,7 @@ class IdentificationResult:
     strategy: dict = field(default_factory=dict)    # per output: which fits, which was kept, why
     uncertainty: dict = field(default_factory=dict)  # element -> 95 % band: frequencies, radius, relative
     covariances: dict = field(default_factory=dict, repr=False)   # element -> (path, gain, theta, cov)
+    input_correlations: tuple = ()   # c > 2 loops: the c x c correlation matrix of the inputs over the window
 
     @property
     def ok(self) -> bool:
@@ -353,6 +354,8 @@ class IdentificationResult:
             'window': self.window,
             't0': self.t0,
             'input_correlation': self.input_correlation,
+            **({'input_correlations': [list(row) for row in self.input_correlations]}
+               if self.input_correlations else {}),
             'steady_state': self.steady_state,
             'segments': self.segments,
             'elapsed_s': self.elapsed,
@@ -975,7 +978,7 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
     return IdentificationResult(
         models=models, fits=fits, samples=m, block_width=h, sample_time=record.sample_time,
         window_start=start, window=length, t0=record.t0, structure=structure,
-        input_correlation=prep.input_correlation,
+        input_correlation=prep.input_correlation, input_correlations=prep.input_correlations,
         steady_state={'u': prep.relay_ss[0].tolist(), 'y': prep.relay_ss[1].tolist()},
         segments=sorted(segments_out.values(), key=lambda s: s['start']),
         warnings=reasons + notes, elapsed=time.perf_counter() - started, options=options,

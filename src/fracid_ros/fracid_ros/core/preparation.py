@@ -129,6 +129,7 @@ class Prepared:
     rest: int = 0                # samples of the initial rest (0: none)
     settled: bool = True         # the loops had settled before the window
     input_pair: tuple = (0, 1)   # the inputs of input_correlation (0-based)
+    input_correlations: tuple = ()   # c > 2 loops: the c x c correlation matrix of the inputs over the window
 
 
 def _segment(record: Record, kind: str, start: float, length: float, grid: int, h_fine: float,
@@ -409,7 +410,7 @@ def prepare(record: Record, options) -> Prepared:
             raise IdentificationError(
                 f'u{j + 1} is constant over the window ({record.u[win][0, j]:g}): nothing identifies '
                 + ' and '.join(f'g{i + 1}{j + 1}' for i in range(c)) + '; expected a relay excitation')
-    corr, pair = 0.0, (0, min(1, c - 1))
+    corr, pair, correlations = 0.0, (0, min(1, c - 1)), ()
     if c > 1:
         # the pair of inputs that moves most nearly together (for two loops, corr(u1, u2))
         matrix = np.corrcoef(uw[:, 0], uw[:, 1]) if c == 2 else np.corrcoef(uw.T)
@@ -417,6 +418,8 @@ def prepare(record: Record, options) -> Prepared:
             for k in range(j + 1, c):
                 if (j, k) == (0, 1) or abs(matrix[j, k]) > abs(corr):
                     corr, pair = float(matrix[j, k]), (j, k)
+        if c > 2:
+            correlations = tuple(tuple(float(v) for v in row) for row in matrix)
     problems = {}
     # -- the window problem: from the settled span before the window, with the other levels
     if settled and options.transient != 'on':
@@ -487,7 +490,8 @@ def prepare(record: Record, options) -> Prepared:
             f'the record allows no fit: the window does not start from a steady state and the record does not '
             f'start at rest ({reason}); record from before the setpoint step, or switch the relays in once '
             f'the loops have settled')
-    return Prepared(h, ratio, (start, length), m_window, problems, corr, (u_ss, y_ss), notes, rest, settled, pair)
+    return Prepared(h, ratio, (start, length), m_window, problems, corr, (u_ss, y_ss), notes, rest, settled, pair,
+                    correlations)
 
 
 def _earliest_level(record: Record, before: float) -> tuple[float, float] | None:
