@@ -516,3 +516,24 @@ def test_a_participant_that_starts_late_matches_the_running_ones_within_a_second
     matched = json.loads(done.stdout.splitlines()[-1])
     assert all(count == 3 for count, _ in matched), matched
     assert max(elapsed for _, elapsed in matched) < 1.5, matched
+
+
+def test_a_signal_inside_an_extension_modules_initialisation_ends_the_start_with_status_0(tmp_path):
+    # A C extension's initialisation turns the exception that the signal handler raises into its
+    # own ImportError ("initialization failed"); the start was cut short by the signal all the
+    # same.  An ImportError without a signal stays an error.
+    (tmp_path / 'interrupted_node.py').write_text(
+        'import os, signal, time\n'
+        'try:\n'
+        '    os.kill(os.getpid(), signal.SIGINT)\n'
+        '    time.sleep(5.0)\n'
+        'except BaseException:\n'
+        '    raise ImportError("initialization failed")\n'
+        'Node = object\n')
+    (tmp_path / 'broken_node.py').write_text('raise ImportError("initialization failed")\n')
+    env = {**os.environ, 'PYTHONPATH': f'{tmp_path}{os.pathsep}{os.environ.get("PYTHONPATH", "")}'}
+    for module, expected in (('interrupted_node', 0), ('broken_node', 1)):
+        code = f'import sys; from fracid_ros.executables import run; sys.exit(run("{module}:Node", "x", ["x"]))'
+        done = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True, timeout=60)
+        assert done.returncode == expected, (module, done.returncode, done.stderr[-2000:])
+    assert 'initialization failed' in done.stderr

@@ -225,6 +225,14 @@ def run(node, name, args=None, executors=EXECUTORS):
         except KeyboardInterrupt:
             print(f'{name}: interrupted again: exiting without a clean shutdown', file=sys.stderr)
             return 130
+        except ImportError:
+            # The signal's _Interrupted raised inside an extension module's initialisation comes
+            # out as that module's ImportError ("initialization failed": scipy's HiGHS wrapper,
+            # measured under a SIGINT at a random moment of the recorder's start): the start was
+            # cut short by the signal, as asked.
+            if stop.importing and stop.signal is not None:
+                return 0
+            raise
 
 
 def _run(stop, node, name, args, executors):
