@@ -45,7 +45,12 @@ from trms_sim.noise import noise_std_for_snr  # noqa: E402
 VARIANTS = {'preset': {}, 'common': {'setpoint': {'step_delay': (0.0, 0.0)}, 'relay': {'height': (0.1, 0.1)}},
             # the column with its three setpoint steps 60 apart (three steady states, so that each
             # static gain of y3's paths is determined) and its relays from 330, when all have settled
-            'staggered3': {'setpoint': {'step_delay': (0.0, 60.0, 120.0)}, 't0': 330.0, 'duration': 530.0}}
+            'staggered3': {'setpoint': {'step_delay': (0.0, 60.0, 120.0)}, 't0': 330.0, 'duration': 530.0},
+            # and loop 3 at a lower P gain with a taller relay, so that u3 moves less with y3
+            'staggered3_loop3': {'setpoint': {'step_delay': (0.0, 60.0, 120.0)}, 't0': 330.0, 'duration': 530.0,
+                                 'gains': ({'kp': 1.5, 'ki': 0.0, 'kd': 0.0}, {'kp': -0.3, 'ki': 0.0, 'kd': 0.0},
+                                           {'kp': 1.0, 'ki': 0.0, 'kd': 0.0}),
+                                 'relay': {'height': (0.3, 0.15, 1.0)}}}
 
 
 def run(plant: str, noise=None, variant: str = 'preset') -> Record:
@@ -73,7 +78,8 @@ def main() -> int:
     parser.add_argument('--snr', type=float, default=20.0)
     parser.add_argument('--variant', choices=sorted(VARIANTS), default='preset',
                         help='preset: the shipped experiment; common: one common setpoint step, equal relays (0.1); '
-                             'staggered3: the column (OR3) with its three steps 60 apart')
+                             'staggered3: the column (OR3) with its three steps 60 apart; staggered3_loop3: and '
+                             'loop 3 at kp 1.0 with a relay of 1.0')
     parser.add_argument('--colour', type=float, default=0.0,
                         help='AR(1) coefficient of the noise, 0 <= a < 1 (default 0: white)')
     parser.add_argument('--noise-model', choices=('auto', 'off'), help="the identification's noise_model option")

@@ -264,13 +264,11 @@ def test_autotune_on_the_column_runs_every_stage_on_three_loops(ros_context, nam
           f'wall {wall:.1f} s (sim to {report["sim_end"]:.0f} s)')
 
 
-@pytest.mark.slow   # FRACID_SLOW=1: the fit of the column's relay record is most of its time
 def test_autotune_on_the_column_through_the_recorder_and_the_identifier(ros_context, namespace, spin, wait, call,
                                                                        tmp_path):
     # The whole graph: trms_sim's column, relay_pid's OR3 loops, the recorder (M = 512 from t0,
-    # from rest), the identifier (fo1, g33 a lag pair) and the tuner; one autotune call.  The fit
-    # runs in the identifier's worker thread (fit_process false): a lag pair's result does not
-    # cross to a child process (its band's model is a local function that pickle refuses).
+    # from rest), the identifier (fo1, g33 a lag pair; the fit in its child process, as shipped)
+    # and the tuner; one autotune call.
     from fracid_ros.identifier_node import IdentifierNode
     from fracid_ros.recorder_node import RecorderNode
     ros = ['--ros-args', '--params-file']
@@ -284,8 +282,7 @@ def test_autotune_on_the_column_through_the_recorder_and_the_identifier(ros_cont
     identifier = IdentifierNode(context=ros_context, namespace=namespace,
                                 cli_args=ros + [str(config / 'identifier.yaml')],
                                 parameter_overrides=[Parameter('structure', value='fo1'),
-                                                     Parameter('lag_pairs', value=['g33']),
-                                                     Parameter('fit_process', value=False)])
+                                                     Parameter('lag_pairs', value=['g33'])])
     tuner = tuner_node(ros_context, namespace, model_source='identifier', auto=False, maxiter=5, segment=60.0,
                        **{'autotune.retry_period': 0.2, 'autotune.settle_time': 150.0})
     probe = Probe(ros_context, namespace, publishes_model=False)
