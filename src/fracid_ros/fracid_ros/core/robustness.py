@@ -398,25 +398,33 @@ def _robustness_n(models, loops: LoopSettings, data: FrequencyData, refine: bool
     z = float(_encirclements(det, integrators)[0])
     ms, wp = [], []
     for i in range(n):
-        si = s[i, 0]
-        k = int(np.nanargmax(si))
-        peak, w_peak = float(si[k]), float(data.w[k])
-        if refine and 0 < k < len(data.w) - 1:
-            def neg(logw, i=i):
-                w = np.atleast_1d(np.exp(logw))
-                g = _point_response(models, loops.pairing, h, w)
-                cw = np.stack([pid_frequency_response(p, w, h)[None] for p in loops.pids])
-                return -float(loop_sensitivities(g, cw)[0][i, 0, 0])
-            res = optimize.minimize_scalar(neg, bounds=(math.log(data.w[k - 1]), math.log(data.w[k + 1])),
-                                           method='bounded', options={'xatol': 1e-7})
-            if -res.fun > peak:
-                peak, w_peak = float(-res.fun), float(math.exp(res.x))
+        def neg(logw, i=i):
+            w = np.atleast_1d(np.exp(logw))
+            g = _point_response(models, loops.pairing, h, w)
+            cw = np.stack([pid_frequency_response(p, w, h)[None] for p in loops.pids])
+            return -float(loop_sensitivities(g, cw)[0][i, 0, 0])
+        peak, w_peak = _peak(s[i, 0], data.w, neg if refine else None)
         ms.append(peak)
         wp.append(w_peak)
     ms_mimo = _ms_mimo(data.g, [ci[0] for ci in c])
     n_unstable = int(round(z))
     return Robustness(tuple(ms), tuple(wp), bool(n_unstable == 0 and abs(z - n_unstable) < 0.25
                                                  and all(math.isfinite(v) for v in ms)), n_unstable, ms_mimo)
+
+
+def _peak(curve: np.ndarray, w: np.ndarray, neg=None) -> tuple:
+    """
+    The peak of a sensitivity curve on the grid ``w`` and where it is; with ``neg`` (minus the
+    curve at log w), refined between the grid's neighbours of the peak.
+    """
+    k = int(np.nanargmax(curve))
+    peak, w_peak = float(curve[k]), float(w[k])
+    if neg is not None and 0 < k < len(w) - 1:
+        res = optimize.minimize_scalar(neg, bounds=(math.log(w[k - 1]), math.log(w[k + 1])),
+                                       method='bounded', options={'xatol': 1e-7})
+        if -res.fun > peak:
+            peak, w_peak = float(-res.fun), float(math.exp(res.x))
+    return peak, w_peak
 
 
 def _ms_mimo(g: np.ndarray, c: list) -> float:
@@ -440,21 +448,15 @@ def _robustness_two(models, loops: LoopSettings, data: FrequencyData, refine: bo
     z = float(_encirclements(det, integrators)[0])
     ms, wp = [], []
     for i, s in enumerate((s1[0], s2[0])):
-        k = int(np.nanargmax(s))
-        peak, w_peak = float(s[k]), float(data.w[k])
-        if refine and 0 < k < len(data.w) - 1:
-            def neg(logw, i=i):
-                w = np.exp(logw)
-                g = _point_response(models, loops.pairing, h, w)[..., 0]
-                a = pid_frequency_response(p1, w, h)
-                b = pid_frequency_response(p2, w, h)
-                m11, m22 = 1 + g[0, 0] * a, 1 + g[1, 1] * b
-                d = m11 * m22 - g[0, 1] * g[1, 0] * a * b
-                return -abs((m22 if i == 0 else m11) / d)
-            res = optimize.minimize_scalar(neg, bounds=(math.log(data.w[k - 1]), math.log(data.w[k + 1])),
-                                           method='bounded', options={'xatol': 1e-7})
-            if -res.fun > peak:
-                peak, w_peak = float(-res.fun), float(math.exp(res.x))
+        def neg(logw, i=i):
+            w = np.exp(logw)
+            g = _point_response(models, loops.pairing, h, w)[..., 0]
+            a = pid_frequency_response(p1, w, h)
+            b = pid_frequency_response(p2, w, h)
+            m11, m22 = 1 + g[0, 0] * a, 1 + g[1, 1] * b
+            d = m11 * m22 - g[0, 1] * g[1, 0] * a * b
+            return -abs((m22 if i == 0 else m11) / d)
+        peak, w_peak = _peak(s, data.w, neg if refine else None)
         ms.append(peak)
         wp.append(w_peak)
     ms_mimo = _ms_mimo(data.g, [c1[0], c2[0]])
