@@ -37,7 +37,7 @@ from rclpy.qos import ReliabilityPolicy
 from relay_pid.relay_pid_node import RelayPidNode
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
-from trms_sim.linear import plant_spec
+from test_tuner_node import g1_event   # the model message of a built-in plant's exact elements
 from trms_sim.testing import flat_parameters
 from trms_sim.trms_sim_node import TrmsSimNode
 
@@ -57,16 +57,19 @@ def namespace(request):
     return '/' + re.sub(r'\W', '_', request.node.name) + '_' + uuid.uuid4().hex[:6]
 
 
-def model_event(node_name, plant='or3'):
-    """The identifier's ``model`` message of a built-in plant's exact elements."""
-    params = []
-    for i, row in enumerate(plant_spec(plant).elements):
-        for j, e in enumerate(row):
-            g = f'g{i + 1}{j + 1}'
-            for key in ('num_coefficients', 'num_orders', 'den_coefficients', 'den_orders'):
-                params.append(Parameter(f'{g}.{key}', Parameter.Type.DOUBLE_ARRAY, [float(v) for v in getattr(e, key)]))
-            params.append(Parameter(f'{g}.delay', Parameter.Type.DOUBLE, float(e.delay)))
-    return ParameterEvent(node=node_name, new_parameters=[p.to_parameter_msg() for p in params])
+def autotune_once(probe, sim, relay_pid, call, wait, timeout):
+    """One autotune call to its end: (wall s, relay_pid's gains, its setpoints, the tuning state)."""
+    assert wait(lambda: sim.sim_time >= 1.0, 30.0), f'sim at {sim.sim_time} s'
+    started = time.monotonic()
+    answer = call(probe.autotune, Trigger.Request())
+    assert answer.success, answer.message
+    assert wait(lambda: probe.results or probe.last_state()[0] == 'failed', timeout), probe.states[-3:]
+    wall = time.monotonic() - started
+    assert probe.results, f'no tuning_result; status {probe.states[-3:]}'
+    assert wait(lambda: probe.last_state()[0] != 'autotuning', 5.0)
+    gains = gains_of(relay_pid)
+    setpoints = {k: relay_pid.get_parameter(k).value for k in setpoint_names(3)}
+    return wall, gains, setpoints, probe.last_state()[0]
 
 
 class Probe(Node):
@@ -122,7 +125,7 @@ def test_a_model_of_the_column_retunes_relay_pids_three_loops(ros_context, names
     tuner = tuner_node(ros_context, namespace, apply=True)
     probe = Probe(ros_context, namespace)
     with spin(ros_context, [relay_pid, tuner, probe]):
-        probe.model_pub.publish(model_event(namespace + '/identifier'))
+        probe.model_pub.publish(g1_event(namespace + '/identifier', 'or3'))
         assert wait(lambda: probe.results or probe.last_state()[0] == 'failed', timeout=120.0), probe.states
         assert probe.results, f'no tuning_result; status {probe.states}'
         result = probe.results[-1]
@@ -154,7 +157,7 @@ def test_a_model_whose_loops_are_not_relay_pids_is_refused_naming_both(ros_conte
     probe = Probe(ros_context, namespace)
     with spin(ros_context, [relay_pid, tuner, probe]):
         before = gains_of_loops(relay_pid, pid_loops)
-        probe.model_pub.publish(model_event(namespace + '/identifier', plant))
+        probe.model_pub.publish(g1_event(namespace + '/identifier', plant))
         assert wait(lambda: tuner._models is not None, timeout=10.0)
         assert tuning.model_size(tuner._models) == model_loops
         assert call(probe.tune, Trigger.Request()).success
@@ -222,20 +225,10 @@ def test_autotune_on_the_column_runs_every_stage_on_three_loops(ros_context, nam
             running = 'running' in probe.experiment
         if running and not sent:
             sent.append(time.monotonic())
-            probe.model_pub.publish(model_event(namespace + '/identifier'))
+            probe.model_pub.publish(g1_event(namespace + '/identifier', 'or3'))
     probe.create_timer(0.05, publish_model_when_running)
     with spin(ros_context, [sim, relay_pid, tuner, probe]):
-        assert wait(lambda: sim.sim_time >= 1.0, 30.0), f'sim at {sim.sim_time} s'
-        started = time.monotonic()
-        answer = call(probe.autotune, Trigger.Request())
-        assert answer.success, answer.message
-        assert wait(lambda: probe.results or probe.last_state()[0] == 'failed', 170.0), probe.states[-3:]
-        wall = time.monotonic() - started
-        assert probe.results, f'no tuning_result; status {probe.states[-3:]}'
-        assert wait(lambda: probe.last_state()[0] != 'autotuning', 5.0)
-        gains = gains_of(relay_pid)
-        setpoints = {k: relay_pid.get_parameter(k).value for k in setpoint_names(3)}
-        state = probe.last_state()[0]
+        wall, gains, setpoints, state = autotune_once(probe, sim, relay_pid, call, wait, 170.0)
     result = probe.results[-1]
     report = result['autotune']
     stages = [r for m, r in probe.states if m == 'autotuning']
@@ -287,16 +280,7 @@ def test_autotune_on_the_column_through_the_recorder_and_the_identifier(ros_cont
                        **{'autotune.retry_period': 0.2, 'autotune.settle_time': 150.0})
     probe = Probe(ros_context, namespace, publishes_model=False)
     with spin(ros_context, [sim, relay_pid, recorder, identifier, tuner, probe]):
-        assert wait(lambda: sim.sim_time >= 1.0, 30.0), f'sim at {sim.sim_time} s'
-        started = time.monotonic()
-        assert call(probe.autotune, Trigger.Request()).success
-        assert wait(lambda: probe.results or probe.last_state()[0] == 'failed', 400.0), probe.states[-3:]
-        wall = time.monotonic() - started
-        assert probe.results, f'no tuning_result; status {probe.states[-3:]}'
-        assert wait(lambda: probe.last_state()[0] != 'autotuning', 5.0)
-        gains = gains_of(relay_pid)
-        setpoints = {k: relay_pid.get_parameter(k).value for k in setpoint_names(3)}
-        state = probe.last_state()[0]
+        wall, gains, setpoints, state = autotune_once(probe, sim, relay_pid, call, wait, 400.0)
     result = probe.results[-1]
     report = result['autotune']
     old, new = report['old'], report['new']
