@@ -48,6 +48,7 @@
         bias: 0.0
         sign: 1
         delay: 0.0
+        dead_time: 0.0
       settle_band: 0.005
       safe_min: -1.0
       safe_max: 3.0
@@ -74,6 +75,7 @@
         bias: 0.0
         sign: -1
         delay: 0.0
+        dead_time: 0.0
       settle_band: 0.005
       safe_min: -2.0
       safe_max: 4.0

@@ -41,6 +41,7 @@
         bias: 0.0
         sign: 1
         delay: 0.0
+        dead_time: 0.0
       settle_band: 0.005
       safe_min: -1.0
       safe_max: 3.0
@@ -67,6 +68,7 @@
         bias: 0.0
         sign: 1
         delay: 0.0
+        dead_time: 0.0
       settle_band: 0.005
       safe_min: -1.0
       safe_max: 3.0

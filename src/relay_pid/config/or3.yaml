@@ -38,6 +38,7 @@
         bias: 0.0
         sign: 1
         delay: 0.0
+        dead_time: 0.0
       settle_band: 0.005
       safe_min: -2.0
       safe_max: 3.0
@@ -64,6 +65,7 @@
         bias: 0.0
         sign: -1
         delay: 0.0
+        dead_time: 0.0
       settle_band: 0.005
       safe_min: -2.0
       safe_max: 3.0
@@ -90,6 +92,7 @@
         bias: 0.0
         sign: 1
         delay: 0.0
+        dead_time: 0.0
       settle_band: 0.005
       safe_min: -30.0
       safe_max: 30.0

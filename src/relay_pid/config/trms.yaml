@@ -91,6 +91,7 @@
         bias: 0.0
         sign: 1
         delay: 0.0
+        dead_time: 0.0
       settle_band: 0.01
       safe_min: -0.7
       safe_max: 0.25
@@ -117,6 +118,7 @@
         bias: 0.0
         sign: 1
         delay: 0.0
+        dead_time: 0.0
       settle_band: 0.01
       safe_min: -1.0
       safe_max: 1.2

@@ -36,6 +36,8 @@ __all__ = [
     'PidGains',
     'PidController',
     'Relay',
+    'RelaySettings',
+    'RelayPhase',
     'DecentralisedRelayPid',
     'TitoRelayPid',
     'relay_pid_controller',
@@ -540,7 +542,7 @@ class PidController:
 # Relay
 # --------------------------------------------------------------------------- #
 class Relay:
-    """Relay with hysteresis, bias (asymmetry) and sign.
+    """Relay with hysteresis, bias (asymmetry), sign and a dead time in series.
 
     With state :math:`s \\in \\{-1, +1\\}` the output is
 
@@ -557,6 +559,16 @@ class Relay:
     from the first error: :math:`s = +1` if :math:`e \\ge 0`, else -1 (this
     holds inside the hysteresis band too).  :meth:`reset` forgets the state.
 
+    With a dead time :math:`\\theta > 0` the output at time :math:`t` is the one decided at
+    :math:`t - \\theta` (the state then in effect; :math:`\\beta` alone before the first
+    decision is that old).  A dead time in series moves the oscillation of a relay loop: with
+    the describing function :math:`N(a) = 4d / (\\pi a)` the loop oscillates where
+    :math:`\\arg G(j\\omega) - \\omega\\theta = -\\pi`, so at a lower frequency than the plain
+    relay's ultimate point (one of the relay variants of the multiple-point autotuning
+    literature; hysteresis moves it likewise, to :math:`\\arg G = -\\pi + \\arcsin(\\varepsilon/a)`).
+    The times are those the caller gives (:meth:`__call__`'s ``t``); with no dead time they
+    may be left out.
+
     Parameters
     ----------
     height : float
@@ -567,6 +579,8 @@ class Relay:
         Output bias :math:`\\beta`; the output is :math:`\\beta \\pm d`.
     sign : {+1, -1}, default +1
         Sign of the loop's process gain.
+    dead_time : float, default 0
+        Dead time :math:`\\theta \\ge 0` [s] between the relay's decision and its output.
 
     Examples
     --------
@@ -579,21 +593,30 @@ class Relay:
     """
 
     def __init__(self, height: float, hysteresis: float = 0.0, bias: float = 0.0,
-                 sign: int = 1):
-        height = _finite('Relay.height', height)
-        if height <= 0.0:
-            raise ValueError(f'Relay.height must be > 0, got {height!r}')
-        hysteresis = _finite('Relay.hysteresis', hysteresis)
-        if hysteresis < 0.0:
-            raise ValueError(f'Relay.hysteresis must be >= 0, got {hysteresis!r}')
+                 sign: int = 1, dead_time: float = 0.0):
         if sign not in (1, -1) or isinstance(sign, bool):
             raise ValueError(f'Relay.sign must be +1 or -1, got {sign!r}')
-        self.height = height
-        self.hysteresis = hysteresis
-        self.bias = _finite('Relay.bias', bias)
         self.sign = int(sign)
+        self.configure(RelaySettings(height, hysteresis, bias, dead_time))
         self._state: int | None = None
         self._output: float | None = None
+        # (time, state) at each decision that changed the state, oldest first, pruned to the one
+        # in effect at the delayed time: a tuple, so that a shallow copy is a snapshot
+        self._switches: tuple = ()
+
+    @property
+    def settings(self) -> 'RelaySettings':
+        """Height, hysteresis, bias and dead time as one value."""
+        return RelaySettings(self.height, self.hysteresis, self.bias, self.dead_time)
+
+    def configure(self, settings: 'RelaySettings') -> None:
+        """Take new settings (a relay phase); the state and the pending decisions are kept."""
+        if not isinstance(settings, RelaySettings):
+            raise ValueError(f'Relay.configure needs RelaySettings, got {settings!r}')
+        self.height = settings.height
+        self.hysteresis = settings.hysteresis
+        self.bias = settings.bias
+        self.dead_time = settings.dead_time
 
     @property
     def state(self) -> int | None:
@@ -606,25 +629,99 @@ class Relay:
         return self._output
 
     def reset(self) -> None:
-        """Forget the state: the next error chooses it again."""
+        """Forget the state and the pending decisions: the next error chooses the state again."""
         self._state = None
         self._output = None
+        self._switches = ()
 
-    def __call__(self, e: float) -> float:
-        """Return the relay output for the error ``e`` (and update the state)."""
+    def __call__(self, e: float, t: float | None = None) -> float:
+        """Return the relay output for the error ``e`` at time ``t`` (and update the state).
+
+        ``t`` [s] is needed with a dead time (non-decreasing from call to call).
+        """
         e = _finite('Relay error', e)
+        if self.dead_time > 0.0 and t is None:
+            raise ValueError(f'Relay with dead_time {self.dead_time!r} needs the time of each call')
+        if t is not None:
+            t = _finite('Relay time', t)
         if self._state is None:
-            self._state = 1 if e >= 0.0 else -1
+            state = 1 if e >= 0.0 else -1
         elif e > self.hysteresis:
-            self._state = 1
+            state = 1
         elif e < -self.hysteresis:
-            self._state = -1
-        self._output = self.bias + self.sign * self.height * self._state
+            state = -1
+        else:
+            state = self._state
+        if state != self._state:
+            self._switches = self._switches + ((t, state),)
+        self._state = state
+        if self.dead_time > 0.0:
+            # the decision in effect at t - theta (to a millionth of theta, against rounding)
+            due = t - self.dead_time * (1.0 - 1e-6)
+            switches = self._switches
+            k = len(switches) - 1
+            while k >= 0 and (switches[k][0] is None or switches[k][0] > due):
+                k -= 1
+            if k > 0:
+                self._switches = switches[k:]
+            delayed = switches[k][1] if k >= 0 else 0
+        else:
+            # the last two switches: a phase that brings a dead time in knows the state before
+            # the last switch too
+            delayed = state
+            if len(self._switches) > 2:
+                self._switches = self._switches[-2:]
+        self._output = self.bias + self.sign * self.height * delayed
         return self._output
 
     def __repr__(self) -> str:
+        delay = f', dead_time={self.dead_time!r}' if self.dead_time else ''
         return (f'Relay(height={self.height!r}, hysteresis={self.hysteresis!r}, '
-                f'bias={self.bias!r}, sign={self.sign!r})')
+                f'bias={self.bias!r}, sign={self.sign!r}{delay})')
+
+
+@dataclass(frozen=True)
+class RelaySettings:
+    """The settings of one relay phase: height d > 0, hysteresis >= 0, bias, dead time >= 0 [s]."""
+
+    height: float
+    hysteresis: float = 0.0
+    bias: float = 0.0
+    dead_time: float = 0.0
+
+    def __post_init__(self):
+        height = _finite('Relay.height', self.height)
+        if height <= 0.0:
+            raise ValueError(f'Relay.height must be > 0, got {self.height!r}')
+        hysteresis = _finite('Relay.hysteresis', self.hysteresis)
+        if hysteresis < 0.0:
+            raise ValueError(f'Relay.hysteresis must be >= 0, got {self.hysteresis!r}')
+        dead_time = _finite('Relay.dead_time', self.dead_time)
+        if dead_time < 0.0:
+            raise ValueError(f'Relay.dead_time must be >= 0, got {self.dead_time!r}')
+        object.__setattr__(self, 'height', height)
+        object.__setattr__(self, 'hysteresis', hysteresis)
+        object.__setattr__(self, 'bias', _finite('Relay.bias', self.bias))
+        object.__setattr__(self, 'dead_time', dead_time)
+
+
+@dataclass(frozen=True)
+class RelayPhase:
+    """From ``start`` seconds after t0 on, loop i's relay runs with ``settings[i]``."""
+
+    start: float
+    settings: tuple
+
+    def __post_init__(self):
+        start = _finite('RelayPhase.start', self.start)
+        if start <= 0.0:
+            raise ValueError(f'RelayPhase.start must be > 0 s after t0 (the first phase is the '
+                             f"relays' own settings), got {self.start!r}")
+        settings = tuple(self.settings)
+        if not settings or not all(isinstance(v, RelaySettings) for v in settings):
+            raise ValueError(f'RelayPhase.settings must be one RelaySettings per loop, got {self.settings!r}')
+        object.__setattr__(self, 'start', start)
+        object.__setattr__(self, 'settings', settings)
 
 
 # --------------------------------------------------------------------------- #
@@ -703,6 +800,12 @@ class DecentralisedRelayPid:
         Per-loop bound on the magnitude of the measured output: a measurement beyond it is
         no plausible reading of the plant (a corrupted sample), and :meth:`update` refuses it
         before it reaches any state (see :meth:`check_outputs`).
+    relay_phases : sequence of RelayPhase, default none
+        Later phases of one experiment: from ``phase.start`` seconds after :attr:`t0` on,
+        loop i's relay runs with ``phase.settings[i]`` (height, hysteresis, bias, dead time);
+        before the first phase's start, and again after :meth:`stop_experiment`, the relays'
+        own settings.  Phases at other heights, hystereses and dead times put other frequencies
+        into one record (see :class:`Relay`); a relay keeps its state across a phase change.
 
     Notes
     -----
@@ -729,7 +832,8 @@ class DecentralisedRelayPid:
                  setpoints: SetpointSpec | None = None,
                  pairing: Sequence[Sequence[int]] | None = None,
                  relay_delays: Sequence[float] | None = None, history: int = 20000,
-                 max_abs_output: Sequence[float] | None = None):
+                 max_abs_output: Sequence[float] | None = None,
+                 relay_phases: Sequence[RelayPhase] = ()):
         name = type(self).__name__
         pids = tuple(pids)
         relays = tuple(relays)
@@ -769,6 +873,9 @@ class DecentralisedRelayPid:
         self._relay_start: list = [None] * n
         self._t0: float | None = None
         self._last_u: np.ndarray | None = None
+        self._phase = 0                     # the running phase (0: the relays' own settings)
+        self._own_settings: tuple | None = None
+        self.relay_phases = relay_phases
 
     # ------------------------------------------------------------------ #
     @property
@@ -810,6 +917,34 @@ class DecentralisedRelayPid:
         if min(value) < 0.0:
             raise ValueError(f'relay_delays must be >= 0, got {value!r}')
         self._delays = value
+
+    @property
+    def relay_phases(self) -> tuple[RelayPhase, ...]:
+        """The later relay phases of an experiment (settable while no experiment runs)."""
+        return self._phases
+
+    @relay_phases.setter
+    def relay_phases(self, value: Sequence[RelayPhase]) -> None:
+        if self._armed_at is not None:
+            raise RuntimeError('relay_phases cannot change while an experiment runs')
+        phases = tuple(value)
+        last = 0.0
+        for k, phase in enumerate(phases):
+            if not isinstance(phase, RelayPhase):
+                raise ValueError(f'relay_phases[{k}] must be a RelayPhase, got {phase!r}')
+            if len(phase.settings) != self._n:
+                raise ValueError(f'relay_phases[{k}] needs {_how_many(self._n, "RelaySettings")} '
+                                 f'(by loop), got {len(phase.settings)}')
+            if not phase.start > last:
+                raise ValueError(f'relay_phases[{k}].start {phase.start!r} must be after the previous '
+                                 f'phase start {last!r} (starts in s after t0, increasing)')
+            last = phase.start
+        self._phases = phases
+
+    @property
+    def relay_phase(self) -> int:
+        """The running relay phase, 1 .. len(relay_phases) + 1 (0 while no relay is in)."""
+        return self._phase + 1 if self._t0 is not None and self._armed_at is not None else 0
 
     @property
     def max_abs_output(self) -> tuple[float, ...]:
@@ -909,6 +1044,14 @@ class DecentralisedRelayPid:
         self._relay_start = [None] * self._n
         self._t0 = None
         self._last_u = None
+        self._own_phase()
+
+    def _own_phase(self) -> None:
+        """Give the relays back their own settings after a later phase."""
+        if self._phase and self._own_settings is not None:
+            for relay, own in zip(self._relays, self._own_settings):
+                relay.configure(own)
+        self._phase = 0
 
     def start_experiment(self, t: float, delays: Sequence[float] | None = None) -> float:
         """Arm the relays from time ``t`` (in from the next update at the earliest).
@@ -942,6 +1085,8 @@ class DecentralisedRelayPid:
         self._active = [False] * self._n
         self._relay_start = [None] * self._n
         self._t0 = None
+        self._own_phase()
+        self._own_settings = tuple(r.settings for r in self._relays)
         first = t + min(self._delays)
         if self._last_t is None:
             return first
@@ -953,6 +1098,7 @@ class DecentralisedRelayPid:
         """Switch every relay out from the next update (t0 keeps its value)."""
         self._armed_at = None
         self._active = [False] * self._n
+        self._own_phase()
 
     def update(self, t: float, y: Sequence[float]) -> tuple[np.ndarray, bool]:
         """One control step.
@@ -998,8 +1144,15 @@ class DecentralisedRelayPid:
                     joining.append(i)
                     if t0 is None:
                         t0 = t
+        phase = self._phase
+        if t0 is not None and self._armed_at is not None and self._phases:
+            phase = sum(1 for p in self._phases if t - t0 >= p.start - tol)
         saved = self._save_loops()
         try:
+            if phase != self._phase:
+                for relay, settings in zip(self._relays, (self._own_settings if phase == 0
+                                                          else self._phases[phase - 1].settings)):
+                    relay.configure(settings)
             for i in joining:
                 self._relays[i].reset()
             u = np.zeros(self._n)
@@ -1009,7 +1162,7 @@ class DecentralisedRelayPid:
                 pid.update(r[m], y[m])
                 e = r[m] - y[m]
                 errors.append(abs(e))
-                rel = self._relays[i](e) if active[i] else 0.0
+                rel = self._relays[i](e, t) if active[i] else 0.0
                 ui = pid.saturate(pid.unsaturated + rel)
                 pid.track(ui, offset=rel)
                 u[a] = ui
@@ -1019,6 +1172,7 @@ class DecentralisedRelayPid:
         self._active = active
         self._relay_start = starts
         self._t0 = t0
+        self._phase = phase
         self._history.append((t, *errors))
         self._last_t = t
         self._last_u = u.copy()
@@ -1119,6 +1273,8 @@ class TitoRelayPid(DecentralisedRelayPid):
     max_abs_output : (float, float), default (inf, inf)
         Per-loop bound on the magnitude of the measured output (see
         :class:`DecentralisedRelayPid`).
+    relay_phases : sequence of RelayPhase, default none
+        Later relay phases of an experiment (see :class:`DecentralisedRelayPid`).
     """
 
     REQUIRED_LOOPS = 2
@@ -1127,15 +1283,18 @@ class TitoRelayPid(DecentralisedRelayPid):
                  setpoints: SetpointSpec = (0.0, 0.0),
                  pairing: Sequence[Sequence[int]] = ((0, 0), (1, 1)),
                  relay_delays: Sequence[float] = (0.0, 0.0), history: int = 20000,
-                 max_abs_output: Sequence[float] = (math.inf, math.inf)):
-        super().__init__(pids, relays, setpoints, pairing, relay_delays, history, max_abs_output)
+                 max_abs_output: Sequence[float] = (math.inf, math.inf),
+                 relay_phases: Sequence[RelayPhase] = ()):
+        super().__init__(pids, relays, setpoints, pairing, relay_delays, history, max_abs_output,
+                         relay_phases)
 
 
 def relay_pid_controller(pids: Sequence[PidController], relays: Sequence[Relay],
                          **kwargs) -> DecentralisedRelayPid:
     """The controller of ``len(pids)`` loops: a :class:`TitoRelayPid` for two, else the n-loop one.
 
-    ``kwargs`` go to the constructor (setpoints, pairing, relay_delays, history, max_abs_output).
+    ``kwargs`` go to the constructor (setpoints, pairing, relay_delays, history, max_abs_output,
+    relay_phases).
     """
     pids = tuple(pids)
     cls = TitoRelayPid if len(pids) == TitoRelayPid.REQUIRED_LOOPS else DecentralisedRelayPid

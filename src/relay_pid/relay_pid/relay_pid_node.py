@@ -72,6 +72,8 @@ from relay_pid.control import ANTI_WINDUP_MODES
 from relay_pid.control import PidController
 from relay_pid.control import PidGains
 from relay_pid.control import Relay
+from relay_pid.control import RelayPhase
+from relay_pid.control import RelaySettings
 from relay_pid.control import relay_pid_controller
 from relay_pid.experiment import mixed_sinusoid
 from relay_pid.experiment import step_setpoint
@@ -90,13 +92,20 @@ STREAM_HISTORY = 1000
 SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 
-__all__ = ['LOOPS_PARAMETER', 'MAX_LOOPS', 'PARAMETERS', 'RelayPidNode', 'controller_from_parameters',
-           'default_parameters', 'loop_names', 'main', 'max_abs_outputs', 'parameter_table']
+__all__ = ['LOOPS_PARAMETER', 'MAX_LOOPS', 'MAX_RELAY_PHASES', 'PARAMETERS', 'PHASES_PARAMETER', 'RelayPidNode',
+           'controller_from_parameters', 'default_parameters', 'loop_names', 'main', 'max_abs_outputs',
+           'parameter_table', 'relay_phases_from_parameters']
 
 #: The read-only parameter that sets the number of loops n; declared before every other one.
 LOOPS_PARAMETER = 'loops'
 #: The largest n: the loop groups are named loop1 .. loop9 (one digit in every message).
 MAX_LOOPS = 9
+#: The read-only parameter that sets the number of relay phases of an experiment (declared after
+#: ``loops``): phase 1 is each loop's ``relay.*``, phases 2 .. P ``relay_phaseK.start`` and
+#: ``loopN.relay.phaseK.*``.
+PHASES_PARAMETER = 'relay_phases'
+#: The most relay phases one experiment has.
+MAX_RELAY_PHASES = 8
 #: The loop groups of the default two loops (``loop_names(n)`` for n loops).
 LOOPS = ('loop1', 'loop2')
 #: A state stamped more than this many sample times after the last, or not after it, leaves the
@@ -176,6 +185,10 @@ def _loop_parameters(loop, kp, relay_height, relay_sign, safe_band):
                                  f'by loop {n}', -1, 1),
         f'{loop}.relay.delay': _p(_DOUBLE, 0.0, f'switch-in delay of the relay of loop {n} '
                                   'after the experiment start [s]', 0.0, 1e6),
+        f'{loop}.relay.dead_time': _p(_DOUBLE, 0.0, f'dead time between the relay decision of loop '
+                                      f'{n} and its output [s]: moves the oscillation to a lower '
+                                      'frequency, where the loop phase is -180 deg + w dead_time',
+                                      0.0, 1e4),
         f'{loop}.settle_band': _p(_DOUBLE, 0.005, f'settle band of the error of loop {n} (see '
                                   'settle.mode)', 0.0, 1e6),
         f'{loop}.safe_min': _p(_DOUBLE, safe_band[0], f'lower end of the safe band of the output '
@@ -190,6 +203,12 @@ def _loop_parameters(loop, kp, relay_height, relay_sign, safe_band):
                                      'unbounded)', 0.0, 1e12),
     }
 
+
+#: The parameter ``relay_phases`` (see :data:`PHASES_PARAMETER`).
+PHASES_SPEC = _p(_INTEGER, 1, 'number of relay phases of an experiment: phase 1 runs each loop with its '
+                 'relay.* settings from t0, phase K (K = 2 .. P) from relay_phaseK.start seconds after t0 '
+                 'with loopN.relay.phaseK.*; phases of other heights, hystereses and dead times put other '
+                 'frequencies into the one record', 1, MAX_RELAY_PHASES, read_only=True)
 
 #: The parameter ``loops`` (see :data:`LOOPS_PARAMETER`).
 LOOPS_SPEC = _p(_INTEGER, 2, 'number of loops n (= plant inputs = plant outputs): sets the '
@@ -225,9 +244,39 @@ def _index_set(loops):
     return '{' + ', '.join(str(i) for i in range(loops)) + '}'
 
 
-def parameter_table(loops=2):
+def _phase_parameters(loops, phases):
+    """The parameters of relay phases 2 .. ``phases`` (phase 1 is each loop's ``relay.*``)."""
+    table = {}
+    for k in range(2, _phase_count(phases) + 1):
+        table[f'relay_phase{k}.start'] = _p(_DOUBLE, 60.0 * (k - 1), f'start of relay phase {k}, '
+                                            's after t0 (increasing from phase to phase)', 0.0, 1e6)
+        for loop in loop_names(loops):
+            n = loop[4:]
+            table.update({
+                f'{loop}.relay.phase{k}.height': _p(_DOUBLE, 0.0, f'relay height of loop {n} in phase {k} '
+                                                    f'(0: {loop}.relay.height)', 0.0, SETTING_LIMIT),
+                f'{loop}.relay.phase{k}.hysteresis': _p(_DOUBLE, 0.0, f'relay hysteresis of loop {n} '
+                                                        f'in phase {k}', 0.0, SETTING_LIMIT),
+                f'{loop}.relay.phase{k}.bias': _p(_DOUBLE, 0.0, f'relay output bias of loop {n} in '
+                                                  f'phase {k}', -SETTING_LIMIT, SETTING_LIMIT),
+                f'{loop}.relay.phase{k}.dead_time': _p(_DOUBLE, 0.0, f'relay dead time of loop {n} in '
+                                                       f'phase {k} [s]', 0.0, 1e4),
+            })
+    return table
+
+
+def _phase_count(phases):
+    """``relay_phases`` as an int in 1 .. MAX_RELAY_PHASES, or a ValueError naming it."""
+    if isinstance(phases, bool) or not isinstance(phases, int) or not 1 <= phases <= MAX_RELAY_PHASES:
+        raise ValueError(f'{PHASES_PARAMETER} must be an integer from 1 to {MAX_RELAY_PHASES}, got {phases!r}')
+    return phases
+
+
+def parameter_table(loops=2, phases=1):
     """
-    Every parameter declared after ``loops`` for n = ``loops`` loops (n in 1 .. MAX_LOOPS).
+    Every parameter declared after ``loops`` for n = ``loops`` loops (n in 1 .. MAX_LOOPS), and
+    after ``relay_phases`` for ``phases`` relay phases (1 .. MAX_RELAY_PHASES; their parameters
+    only for phases > 1).
 
     name -> type, default, description, (min, max), read-only, constraints.  Loops 1 and 2 have the
     G1 defaults of ``config/g1.yaml`` whatever n, loops 3 .. n the neutral :data:`NEUTRAL_LOOP`
@@ -282,6 +331,7 @@ def parameter_table(loops=2):
                           'a state whose names are these in another order is read by name, one with '
                           'other names is dropped; empty: the positions in order, whatever the names',
                           read_only=True, constraints=f"'' or {_how_many(n, 'name')} '{names}'"),
+        **_phase_parameters(n, phases),
     }
 
 
@@ -301,13 +351,14 @@ def _state_names(text, loops=2):
         kind = _how_many(loops, 'name') if loops == 1 else f'{_number(loops)} different names'
         raise ValueError(f"state_names must be '' or {kind} '{example}'; got {text!r}")
     return names
-_RELAY_KEYS = ('height', 'hysteresis', 'bias', 'sign', 'delay')
+_RELAY_KEYS = ('height', 'hysteresis', 'bias', 'sign', 'dead_time', 'delay')
 
 
-def default_parameters(loops=2):
-    """Return the default value of every parameter of ``loops`` loops, ``loops`` too (a new dict)."""
-    table = parameter_table(loops)
-    return {LOOPS_PARAMETER: loops,
+def default_parameters(loops=2, phases=1):
+    """Return the default value of every parameter of ``loops`` loops and ``phases`` relay phases,
+    ``loops`` and ``relay_phases`` too (a new dict)."""
+    table = parameter_table(loops, phases)
+    return {LOOPS_PARAMETER: loops, PHASES_PARAMETER: phases,
             **{name: (list(spec['default']) if isinstance(spec['default'], list) else spec['default'])
                for name, spec in table.items()}}
 
@@ -315,6 +366,11 @@ def default_parameters(loops=2):
 def _loops_of(values):
     """The number of loops a parameter dict describes (``loops``, 2 when it is not in it)."""
     return _loop_count(values.get(LOOPS_PARAMETER, 2))
+
+
+def _phases_of(values):
+    """The number of relay phases a parameter dict describes (``relay_phases``, 1 when it is not in it)."""
+    return _phase_count(values.get(PHASES_PARAMETER, 1))
 
 
 def _descriptor(name, spec):
@@ -362,9 +418,43 @@ def _gains(values, loop):
 def _relay(values, loop):
     try:
         return Relay(values[f'{loop}.relay.height'], hysteresis=values[f'{loop}.relay.hysteresis'],
-                     bias=values[f'{loop}.relay.bias'], sign=values[f'{loop}.relay.sign'])
+                     bias=values[f'{loop}.relay.bias'], sign=values[f'{loop}.relay.sign'],
+                     dead_time=values[f'{loop}.relay.dead_time'])
     except ValueError as exc:
         raise ValueError(f'{loop}: {exc}') from None
+
+
+def _phase_height(values, loop, k):
+    """Loop ``loop``'s relay height in phase ``k`` (its phase-1 height where the phase gives 0)."""
+    return values[f'{loop}.relay.phase{k}.height'] or values[f'{loop}.relay.height']
+
+
+def relay_phases_from_parameters(values):
+    """
+    The relay phases 2 .. P a parameter dict describes, as :class:`relay_pid.control.RelayPhase`.
+
+    :raises ValueError: naming the parameter, for starts that do not increase or settings a relay
+        refuses.
+    """
+    n = _loops_of(values)
+    v = default_parameters(n, _phases_of(values))
+    v.update(values)
+    phases, last = [], 0.0
+    for k in range(2, _phases_of(v) + 1):
+        start = v[f'relay_phase{k}.start']
+        if not start > last:
+            raise ValueError(f'relay_phase{k}.start = {start!r} must be after the start of phase {k - 1} '
+                             f'({last!r} s after t0): the phases follow one another')
+        last = start
+        settings = []
+        for loop in loop_names(n):
+            try:
+                settings.append(RelaySettings(_phase_height(v, loop, k), v[f'{loop}.relay.phase{k}.hysteresis'],
+                                              v[f'{loop}.relay.phase{k}.bias'], v[f'{loop}.relay.phase{k}.dead_time']))
+            except ValueError as exc:
+                raise ValueError(f'{loop}.relay.phase{k}: {exc}') from None
+        phases.append(RelayPhase(start, tuple(settings)))
+    return tuple(phases)
 
 
 def _setpoints(values, pairing):
@@ -449,11 +539,13 @@ def _check_other(values):
                 raise ValueError(f'{name} = {r!r} is beyond the plausible bound +-{bound!r} of '
                                  f'the output (max_abs_output): no reading could reach it')
         lo, hi = values[f'{loop}.u_min'], values[f'{loop}.u_max']
-        height = values[f'{loop}.relay.height']
-        if math.isfinite(hi - lo) and not height < 0.5 * (hi - lo):
-            raise ValueError(f'{loop}: relay.height {height!r} must be below half the input '
-                             f'range (u_max - u_min) / 2 = {0.5 * (hi - lo)!r}: a relay this '
-                             'tall reaches a limit at every PID output')
+        heights = [('relay.height', values[f'{loop}.relay.height'])] + [
+            (f'relay.phase{k}.height', _phase_height(values, loop, k)) for k in range(2, _phases_of(values) + 1)]
+        for name, height in heights:
+            if math.isfinite(hi - lo) and not height < 0.5 * (hi - lo):
+                raise ValueError(f'{loop}: {name} {height!r} must be below half the input '
+                                 f'range (u_max - u_min) / 2 = {0.5 * (hi - lo)!r}: a relay this '
+                                 'tall reaches a limit at every PID output')
 
 
 def controller_from_parameters(values):
@@ -469,7 +561,7 @@ def controller_from_parameters(values):
     """
     n = _loops_of(values)
     loops = loop_names(n)
-    v = default_parameters(n)
+    v = default_parameters(n, _phases_of(values))
     v.update(values)
     _check_other(v)
     pairing = _pairing(v)
@@ -486,7 +578,8 @@ def controller_from_parameters(values):
     history = min(int(math.ceil(MAX_SETTLE_TIME / dt)) + 2, 2_000_000)
     return relay_pid_controller(pids, relays, setpoints=_setpoints(v, pairing), pairing=pairing,
                                 relay_delays=[v[f'{loop}.relay.delay'] for loop in loops],
-                                history=history, max_abs_output=max_abs_outputs(v))
+                                history=history, max_abs_output=max_abs_outputs(v),
+                                relay_phases=relay_phases_from_parameters(v))
 
 
 def _time(t):
@@ -529,8 +622,10 @@ class RelayPidNode(Node):
         n = self.declare_parameter(LOOPS_PARAMETER, LOOPS_SPEC['default'],
                                    _descriptor(LOOPS_PARAMETER, LOOPS_SPEC)).value
         self._loops = loop_names(n)
-        self._values = {LOOPS_PARAMETER: n}
-        for name, spec in parameter_table(n).items():
+        phases = self.declare_parameter(PHASES_PARAMETER, PHASES_SPEC['default'],
+                                        _descriptor(PHASES_PARAMETER, PHASES_SPEC)).value
+        self._values = {LOOPS_PARAMETER: n, PHASES_PARAMETER: phases}
+        for name, spec in parameter_table(n, phases).items():
             self._values[name] = self.declare_parameter(
                 name, spec['default'], _descriptor(name, spec)).value
         self._controller = controller_from_parameters(self._values)
@@ -589,9 +684,10 @@ class RelayPidNode(Node):
         Return the KeyValue pairs of the status message.
 
         ``t0`` (stamp of the first sample with a relay in, 'nan' before any), ``relay_height``,
-        ``relay_bias``, ``relay_hysteresis``, ``relay_sign``, ``relay_delay`` (comma-separated, by
-        loop), ``loop1.relay_height`` ... ``loopN.relay_height``, ``loop1.relay_start`` ...
-        ``loopN.relay_start`` (stamp at which each relay joined), ``t_end`` (stamp of the last
+        ``relay_bias``, ``relay_hysteresis``, ``relay_sign``, ``relay_delay``, ``relay_dead_time``
+        (comma-separated, by loop; the running phase's), ``relay_phase`` (the running relay phase,
+        1 .. relay_phases; 0 while no relay is in), ``loop1.relay_height`` ... ``loopN.relay_height``,
+        ``loop1.relay_start`` ... ``loopN.relay_start`` (stamp at which each relay joined), ``t_end`` (stamp of the last
         sample with the relays in, once done or aborted), ``sample_time``, ``pairing``, and
         ``reason`` (why it was aborted; empty otherwise).
         """
@@ -605,6 +701,8 @@ class RelayPidNode(Node):
             ('relay_hysteresis', _list(r.hysteresis for r in c.relays)),
             ('relay_sign', ','.join(str(r.sign) for r in c.relays)),
             ('relay_delay', _list(c.relay_delays)),
+            ('relay_dead_time', _list(r.dead_time for r in c.relays)),
+            ('relay_phase', str(c.relay_phase)),
         ]
         for i, loop in enumerate(self._loops):
             values.append((f'{loop}.relay_height', repr(float(c.relays[i].height))))
@@ -926,7 +1024,7 @@ class RelayPidNode(Node):
             names = {p.name for p in params}
             running = self._controller.experiment_running or self._start_pending
             try:
-                relay_names = [n for n in names if '.relay.' in n
+                relay_names = [n for n in names if ('.relay.' in n or n.startswith('relay_phase'))
                                and values[n] != self._values.get(n)]
                 if running and relay_names:
                     raise ValueError(f"{', '.join(sorted(relay_names))}: relay settings cannot "
@@ -935,6 +1033,7 @@ class RelayPidNode(Node):
                 for loop in self._loops:
                     _gains(values, loop)
                     _relay(values, loop)
+                relay_phases_from_parameters(values)
                 _setpoints(values, self._pairing)
                 if LEASE_PARAMETER in names:
                     self._trial.check(names, values[LEASE_PARAMETER])
@@ -952,11 +1051,13 @@ class RelayPidNode(Node):
                 if any(f'{loop}.{k}' in names for k in _GAIN_KEYS):
                     c.pids[i].set_gains(_gains(self._values, loop))
                     self.get_logger().info(f'{loop} gains now {c.pids[i].gains} (bumpless)')
-                if any(f'{loop}.relay.{k}' in names for k in _RELAY_KEYS[:4]):
+                if any(f'{loop}.relay.{k}' in names for k in _RELAY_KEYS[:5]):
                     new = _relay(self._values, loop)
                     relay = c.relays[i]
-                    relay.height, relay.hysteresis = new.height, new.hysteresis
-                    relay.bias, relay.sign = new.bias, new.sign
+                    relay.configure(new.settings)
+                    relay.sign = new.sign
+            if any('.relay.phase' in n or n.startswith('relay_phase') for n in names):
+                c.relay_phases = relay_phases_from_parameters(self._values)
             if any(n.endswith('.relay.delay') for n in names):
                 c.relay_delays = [self._values[f'{loop}.relay.delay'] for loop in self._loops]
             if names & {'setpoint.kind', 'setpoint.step_time'} or any(

@@ -235,7 +235,7 @@ def test_one_loop_is_a_node_of_its_own(ros_context):
     try:
         assert node.controller.loops == 2 and not node.has_parameter('loop3.kp')
         own = set(node.list_parameters([], 0).names) - {'use_sim_time', 'start_type_description_service'}
-        assert own == {'loops', *PARAMETERS}
+        assert own == {'loops', 'relay_phases', *PARAMETERS}
     finally:
         node.destroy_node()
 
