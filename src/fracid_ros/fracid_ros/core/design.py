@@ -12,6 +12,17 @@ does not depend on them; seeded by the BLT settings of the model (:func:`blt`), 
 seeded differential evolution in a box around the seed (a penalty for violated constraints),
 polished by a compass search.
 
+*Robust design* (``DesignOptions(robust=True)`` and the model's ``bands``, :class:`UncertaintyBands`):
+the constraint is each loop's worst-case Ms over the identified elements' 95 % bands,
+:math:`\max_\omega \max_{|\delta_{kl}| \le r_{kl}(\omega)} |S_i|`
+(:func:`fracid_ros.core.robustness.worst_case_sensitivities`: every element anywhere in its disc,
+independently), in the search, the back-off and the verdict, instead of the nominal Ms (which is
+still reported, and still held).  A band that is unbounded anywhere on the grid makes that Ms
+infinite: the design is refused with the element and the frequencies.  With ``bands`` and
+without ``robust`` the design is the nominal one, and the bands only add the worst-case Ms and
+the IAE interval to its evaluations.  The predicted IAE of the new gains then carries its range
+over plants drawn inside the bands (:func:`fracid_ros.core.performance.iae_interval`).
+
 The search has ``popsize`` candidates per coordinate (36n for PIDs), and each candidate costs the
 n x n return difference on the frequency grid and one closed-loop solve (:math:`O(n^3)` per
 frequency), so its time grows with n about as :math:`n^2` to :math:`n^3`; two loops take the
@@ -32,9 +43,12 @@ from scipy import optimize
 from fracid_ros.core.closed_loop import ClosedLoopResponse
 from fracid_ros.core.closed_loop import _LoopSolver
 from fracid_ros.core.closed_loop import simulate_loops
+from fracid_ros.core.performance import BAND_DRAWS
+from fracid_ros.core.performance import IaeInterval
 from fracid_ros.core.performance import Performance
 from fracid_ros.core.performance import StepSequence
 from fracid_ros.core.performance import performance
+from fracid_ros.core.performance import iae_interval
 from fracid_ros.core.performance import performance_arrays
 from fracid_ros.core.pid import LoopSettings
 from fracid_ros.core.pid import _finite
@@ -42,15 +56,20 @@ from fracid_ros.core.relay_reference import BltResult
 from fracid_ros.core.relay_reference import blt
 from fracid_ros.core.robustness import FrequencyData
 from fracid_ros.core.robustness import Robustness
+from fracid_ros.core.robustness import UncertaintyBands
+from fracid_ros.core.robustness import WorstCase
 from fracid_ros.core.robustness import _characteristic_time
 from fracid_ros.core.robustness import _check_models
 from fracid_ros.core.robustness import _encirclements
 from fracid_ros.core.robustness import _loop_sensitivities
 from fracid_ros.core.robustness import _pid_batch_response
 from fracid_ros.core.robustness import robustness
+from fracid_ros.core.robustness import unbounded_band
+from fracid_ros.core.robustness import worst_case
+from fracid_ros.core.robustness import worst_case_sensitivities
 from fracid_ros.core.sampled_plant import SampledPlant
 
-__all__ = ['DesignOptions', 'Evaluation', 'TuningResult', 'design', 'evaluate']
+__all__ = ['DesignOptions', 'Evaluation', 'TuningResult', 'UncertaintyBands', 'design', 'evaluate']
 
 
 @dataclass(frozen=True)
@@ -93,6 +112,14 @@ class DesignOptions:
     reference : {'model', 'none'}
         Compute the BLT reference on the model (ultimate points of the diagonal elements) when no
         reference is given to :func:`design`.
+    robust : bool
+        Hold each loop's *worst-case* Ms over the model's uncertainty bands (the ``bands`` of
+        :func:`design`) at or under ``ms_max``, not only the nominal one (module docstring).
+        False (default): the nominal design, exactly as without bands.  A switch of what the
+        constraint means, like ``structure``: the bands are data of the model, and go to
+        :func:`design` with it.
+    band_draws : int
+        Plants drawn inside the bands for the predicted IAE's interval (>= 0; 0: none).
     """
 
     ms_max: float | tuple = 1.6
@@ -109,6 +136,8 @@ class DesignOptions:
     polish: bool = True
     margin: float = 0.002
     reference: str = 'model'
+    robust: bool = False
+    band_draws: int = BAND_DRAWS
 
     def __post_init__(self) -> None:
         try:
@@ -130,6 +159,10 @@ class DesignOptions:
             raise ValueError(f"reference must be 'model' or 'none'; got {self.reference!r}")
         if int(self.popsize) < 4 or int(self.maxiter) < 1:
             raise ValueError(f'popsize must be >= 4 and maxiter >= 1; got {self.popsize}, {self.maxiter}')
+        if not isinstance(self.robust, (bool, np.bool_)):
+            raise ValueError(f'robust must be True or False; got {self.robust!r}')
+        if isinstance(self.band_draws, bool) or int(self.band_draws) != self.band_draws or self.band_draws < 0:
+            raise ValueError(f'band_draws must be an integer >= 0; got {self.band_draws!r}')
 
     @property
     def ms_limits(self) -> tuple:
@@ -165,7 +198,12 @@ class DesignOptions:
 
 @dataclass(frozen=True, eq=False)
 class Evaluation:
-    """One set of PIDs (one per loop) on the model: robustness, performance, whether the constraints hold, why not."""
+    """
+    One set of PIDs (one per loop) on the model: robustness, performance, whether the constraints hold, why not.
+
+    With the model's uncertainty bands also ``worst_case`` (the worst-case Ms over them) and, for
+    the design's new gains, ``iae_interval`` (the predicted IAE's range over plants in them).
+    """
 
     pids: tuple
     robustness: Robustness
@@ -173,14 +211,22 @@ class Evaluation:
     feasible: bool
     reasons: tuple
     response: ClosedLoopResponse = field(repr=False)
+    worst_case: WorstCase | None = None
+    iae_interval: IaeInterval | None = None
 
     def to_dict(self) -> dict:
-        return {'pids': [p.as_dict() for p in self.pids], 'robustness': self.robustness.to_dict(),
-                'performance': self.performance.to_dict(), 'iae_total': self.performance.iae_total,
-                'feasible': self.feasible, 'reasons': list(self.reasons)}
+        out = {'pids': [p.as_dict() for p in self.pids], 'robustness': self.robustness.to_dict(),
+               'performance': self.performance.to_dict(), 'iae_total': self.performance.iae_total,
+               'feasible': self.feasible, 'reasons': list(self.reasons)}
+        if self.worst_case is not None:
+            out['worst_case'] = self.worst_case.to_dict()
+        if self.iae_interval is not None:
+            out['iae_interval'] = self.iae_interval.to_dict()
+        return out
 
 
-def _reasons(rob: Robustness, perf: Performance, options: DesignOptions, steps: StepSequence) -> tuple:
+def _reasons(rob: Robustness, perf: Performance, options: DesignOptions, steps: StepSequence,
+             worst: WorstCase | None = None) -> tuple:
     out = []
     if not rob.stable:
         out.append(f'closed loop unstable ({rob.unstable_poles} poles outside the unit circle by the '
@@ -191,6 +237,9 @@ def _reasons(rob: Robustness, perf: Performance, options: DesignOptions, steps: 
     for i in range(len(rob.ms)):
         if rob.ms[i] > limits[i]:
             out.append(f'loop {i + 1}: Ms = {rob.ms[i]:.3f} > {limits[i]:.4g}')
+        if options.robust and worst is not None and not worst.ms[i] <= limits[i]:
+            out.append(f'loop {i + 1}: worst-case Ms over the uncertainty band = {worst.ms[i]:.3f} > {limits[i]:.4g}'
+                       + (f' ({worst.reason})' if not math.isfinite(worst.ms[i]) and worst.reason else ''))
         if perf.overshoot[i] > options.overshoot_max:
             out.append(f'loop {i + 1}: overshoot {perf.overshoot[i]:.1f} % > {options.overshoot_max:g} %')
         lim = options.saturation_limit(steps)
@@ -201,11 +250,14 @@ def _reasons(rob: Robustness, perf: Performance, options: DesignOptions, steps: 
 
 
 def evaluate(models, loops: LoopSettings, pids=None, options: DesignOptions | None = None,
-             plant: SampledPlant | None = None, data: FrequencyData | None = None) -> Evaluation:
+             plant: SampledPlant | None = None, data: FrequencyData | None = None,
+             bands: UncertaintyBands | None = None, interval: bool = False) -> Evaluation:
     """
     Robustness and step-sequence performance of ``pids`` (default ``loops.pids``) on the model.
 
     ``plant`` and ``data`` are the sampled plant and frequency grid, built when not given.
+    ``bands``: the model's uncertainty bands, for the worst-case Ms (held when ``options.robust``)
+    and, with ``interval``, the predicted IAE's range over plants in them (``options.band_draws``).
     """
     options = options or DesignOptions()
     loops = loops if pids is None else loops.with_pids(pids)
@@ -218,8 +270,23 @@ def evaluate(models, loops: LoopSettings, pids=None, options: DesignOptions | No
     # the series solves assume a stable loop; an unstable one is simulated as it diverges
     resp = simulate_loops(plant, loops, r, method='auto' if rob.stable else 'stepwise')
     perf = performance(resp, steps, loops)
-    reasons = _reasons(rob, perf, options, steps)
-    return Evaluation(loops.pids, rob, perf, not reasons, reasons, resp)
+    if bands is None:
+        if options.robust:
+            raise ValueError(_NO_BANDS)
+        reasons = _reasons(rob, perf, options, steps)
+        return Evaluation(loops.pids, rob, perf, not reasons, reasons, resp)
+    if data is None:
+        data = FrequencyData.build(models, loops.pairing, loops.sample_time)
+    worst = worst_case(models, loops, bands, data, rob)
+    spread = iae_interval(models, loops, steps, bands, plant, data, perf, int(options.band_draws), options.seed) \
+        if interval and options.band_draws else None
+    reasons = _reasons(rob, perf, options, steps, worst)
+    return Evaluation(loops.pids, rob, perf, not reasons, reasons, resp, worst, spread)
+
+
+_NO_BANDS = ('robust design (DesignOptions.robust) needs the model\'s uncertainty bands: bands = UncertaintyBands '
+             '(each element\'s band_frequencies and band_radius of the model message, or the model JSON\'s '
+             '"uncertainty"); none were given')
 
 
 @dataclass(frozen=True, eq=False)
@@ -266,7 +333,8 @@ class TuningResult:
             'improvement': self.improvement, 'steps': self.steps.to_dict(),
             'options': {'ms_max': list(o.loop_ms_limits(len(self.new.pids))), 'overshoot_max': o.overshoot_max,
                         'saturation_max': o.saturation_limit(self.steps), 'structure': o.structure,
-                        'search_range': o.search_range, 'popsize': o.popsize, 'maxiter': o.maxiter, 'seed': o.seed},
+                        'search_range': o.search_range, 'popsize': o.popsize, 'maxiter': o.maxiter, 'seed': o.seed,
+                        **({'robust': True, 'band_draws': o.band_draws} if o.robust else {})},
             'evaluations': self.evaluations, 'elapsed_s': self.elapsed,
         }
 
@@ -321,6 +389,7 @@ class _Problem:
         self.scale = 1.0
         self.evaluations = 0
         self.integrators = self.n
+        self.radius = None           # (n, n, nw) band radii in loop order: the worst-case Ms is constrained
 
     @property
     def dim(self) -> int:
@@ -412,6 +481,12 @@ class _Problem:
         z = _encirclements(det, self.integrators)
         stable = (np.abs(z) < 0.25) & np.all(np.isfinite(ms), axis=-1)
         f = np.full(batch, 1e3)
+        if self.radius is not None:
+            # the worst case over the bands; unbounded counts as a violation of 50 per loop (not simulated)
+            worst = worst_case_sensitivities(self.data.g, np.stack(c), self.radius)
+            with np.errstate(invalid='ignore'):
+                ms = np.maximum(ms, np.moveaxis(np.max(worst, axis=-1), 0, -1))
+            ms = np.where(np.isfinite(ms), ms, self.ms_limit + 50.0 * (self.ms_limit - 1.0))
         v_ms = np.sum(np.maximum(ms - self.ms_limit, 0.0) / (self.ms_limit - 1.0), axis=-1)
         # far beyond the limit: the penalty alone decides, no simulation
         run = stable & (v_ms < 1.0)
@@ -433,7 +508,7 @@ class _Problem:
 
 def design(models, loops: LoopSettings, options: DesignOptions | None = None,
            reference: BltResult | None = None, plant: SampledPlant | None = None,
-           data: FrequencyData | None = None) -> TuningResult:
+           data: FrequencyData | None = None, bands: UncertaintyBands | None = None) -> TuningResult:
     """
     Design the n loops' PIDs jointly on the identified model (module docstring, *The design*).
 
@@ -452,10 +527,19 @@ def design(models, loops: LoopSettings, options: DesignOptions | None = None,
         description of the same plant, e.g. an exact linearisation, whose ``models`` then only
         need ``frequency_response``, ``static_gain`` and ``delay`` (and ``options.steps`` and a
         ``reference`` are needed, which are otherwise derived from the fractional elements).
+    bands : UncertaintyBands, optional
+        The model's uncertainty bands (per element, about ``models``).  Needed by
+        ``options.robust``; without it they only add the worst-case Ms and the IAE interval.
 
     Returns
     -------
     TuningResult
+
+    Raises
+    ------
+    ValueError
+        ``options.robust`` without ``bands``, or with an element missing from them, or with a band
+        that is unbounded on the grid (the worst-case Ms is infinite there: no gains can hold it).
     """
     started = time.perf_counter()
     options = options or DesignOptions()
@@ -471,20 +555,29 @@ def design(models, loops: LoopSettings, options: DesignOptions | None = None,
                          f'sequence needs {n} at the loops\' h = {h:g} s')
     if data is None:
         data = FrequencyData.build(models, loops.pairing, h)
+    radius = None
+    if options.robust:
+        if bands is None:
+            raise ValueError(_NO_BANDS)
+        radius = bands.loop_radius(models, loops.pairing, data)
+        unbounded = unbounded_band(radius, data.w, loops.pairing)
+        if unbounded:
+            raise ValueError(f'robust design refused: {unbounded}; no gains can hold Ms <= ms_max on the band')
     notes = []
     if reference is None and options.reference == 'model':
         try:
             reference = blt(models, loops, kind='pi', data=data)
         except ValueError as exc:
             notes.append(f'no BLT reference: {exc}')
-    ref_eval = evaluate(models, loops, reference.pids, options, plant, data) if reference is not None else None
-    old_eval = evaluate(models, loops, None, options, plant, data)
+    ref_eval = evaluate(models, loops, reference.pids, options, plant, data, bands) if reference is not None else None
+    old_eval = evaluate(models, loops, None, options, plant, data, bands)
     if not old_eval.robustness.stable:
         notes.append('the running gains are unstable on the model: the model does not describe the loops as '
                      'they run, or they are unstable')
     # The seed: the BLT PI (or the given reference), Td = 0; else SIMC rules on each paired element.
     seed_pids = reference.pids if reference is not None else _simc_seed(models, loops)
     problem = _Problem(models, loops, options, steps, plant, data, seed_pids)
+    problem.radius = radius
     x_seed = problem.x_of(seed_pids)
     problem.scale = 1.0
     f_seed = float(problem(x_seed))
@@ -518,14 +611,20 @@ def design(models, loops: LoopSettings, options: DesignOptions | None = None,
         if options.polish:
             x_best, f_best = _compass(problem, x_best, f_best, lo, hi)
     pids = problem.pids(x_best)
-    new_eval = evaluate(models, loops, pids, options, plant, data)
-    # The refined peaks may sit a little above the grid's: back off the gains until they hold.
+    new_eval = evaluate(models, loops, pids, options, plant, data, bands)
+    # The refined peaks may sit a little above the grid's (and the worst case of the evaluation,
+    # with more passes, above the search's): back off the gains until they hold.
     for _ in range(60):
-        if all(m <= lim for m, lim in zip(new_eval.robustness.ms, ms_limits)) \
-                or not new_eval.robustness.stable:
+        held = new_eval.robustness.ms if not options.robust else \
+            tuple(max(a, b) for a, b in zip(new_eval.robustness.ms, new_eval.worst_case.ms))
+        if all(m <= lim for m, lim in zip(held, ms_limits)) or not new_eval.robustness.stable:
             break
         pids = tuple(p.with_gains(0.995 * p.kp, 0.995 * p.ki, 0.995 * p.kd) for p in pids)
-        new_eval = evaluate(models, loops, pids, options, plant, data)
+        new_eval = evaluate(models, loops, pids, options, plant, data, bands)
+    if bands is not None and options.band_draws:
+        new_eval = replace(new_eval, iae_interval=iae_interval(
+            models, loops.with_pids(pids), steps, bands, plant, data, new_eval.performance,
+            int(options.band_draws), options.seed))
     return TuningResult(new_eval, old_eval, ref_eval, reference, steps, options, new_eval.feasible,
                         new_eval.reasons, problem.evaluations, time.perf_counter() - started, tuple(notes))
 

@@ -10,15 +10,26 @@ the peak interaction, the control effort and the time at an input limit.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
 from fracid_ros.core.closed_loop import ClosedLoopResponse
+from fracid_ros.core.closed_loop import simulate_loops
+from fracid_ros.core.haar import causal_convolve
 from fracid_ros.core.pid import LoopSettings
 from fracid_ros.core.pid import MAX_LOOPS
 from fracid_ros.core.pid import _finite
+from fracid_ros.core.robustness import _encirclements
+from fracid_ros.core.robustness import _loop_sensitivities
+from fracid_ros.core.robustness import pid_frequency_response
+from fracid_ros.core.sampled_plant import SampledPlant
+from fracid_ros.core.sampled_plant import _next_pow2
 
-__all__ = ['Performance', 'StepSequence', 'performance', 'performance_arrays']
+__all__ = ['IaeInterval', 'Performance', 'StepSequence', 'iae_interval', 'performance', 'performance_arrays']
+
+#: Plants drawn inside the bands for :func:`iae_interval` (four structured, the rest random).
+BAND_DRAWS = 24
 
 
 @dataclass(frozen=True)
@@ -166,3 +177,138 @@ def performance(resp: ClosedLoopResponse, steps: StepSequence, loops: LoopSettin
     return Performance(*(tuple(float(v) for v in a[k][0]) for k in (
         'iae', 'overshoot', 'interaction', 'u_peak', 'u_variation', 'saturation', 'saturation_run', 'settled')),
         finite=bool(a['finite'][0]))
+
+
+@dataclass(frozen=True)
+class IaeInterval:
+    """
+    The range of the predicted IAE over plants drawn inside the model's uncertainty bands (:func:`iae_interval`).
+
+    ``low`` and ``high`` by loop and ``total_low``, ``total_high`` (of :math:`\sum_i \mathrm{IAE}_i`,
+    the figure ``Performance.iae_total`` predicts), over the nominal model and ``draws`` plants;
+    ``unstable``: how many of them the PIDs do not stabilise (their IAE is inf); ``reason``: why
+    the interval is unbounded, when it is.
+    """
+
+    low: tuple
+    high: tuple
+    total_low: float
+    total_high: float
+    draws: int
+    unstable: int
+    reason: str = ''
+
+    def to_dict(self) -> dict:
+        def finite(v):
+            return v if math.isfinite(v) else None
+        return {'low': [finite(v) for v in self.low], 'high': [finite(v) for v in self.high],
+                'total_low': finite(self.total_low), 'total_high': finite(self.total_high), 'draws': self.draws,
+                'unstable': self.unstable, 'reason': self.reason}
+
+
+def _minimum_phase(magnitude: np.ndarray, size: int) -> np.ndarray:
+    """
+    The minimum-phase spectrum (``size // 2 + 1`` points of an rfft) of the given magnitude on the same points.
+
+    The real cepstrum of :math:`\log|W|` folded onto positive quefrencies (Oppenheim and Schafer,
+    *Discrete-Time Signal Processing*, sec. 13.8): :math:`W = \exp(\mathrm{rfft}(\hat c))`.
+    """
+    peak = float(np.max(magnitude))
+    if peak == 0:
+        return np.zeros(magnitude.shape, dtype=complex)
+    cep = np.fft.irfft(np.log(np.maximum(magnitude, 1e-12 * peak)), size)
+    fold = np.zeros(size)
+    fold[0] = cep[0]
+    fold[1:size // 2] = 2.0 * cep[1:size // 2]
+    fold[size // 2] = cep[size // 2]
+    return np.exp(np.fft.rfft(fold))
+
+
+def _band_draws(names, draws: int, seed: int) -> list:
+    """(sign, all-pass pole or None) per element name for each draw: four structured, the rest random."""
+    diagonal = {name: name[1] == name[2] for name in names}
+    out = [{n: (1.0, None) for n in names}, {n: (-1.0, None) for n in names},
+           {n: (1.0 if diagonal[n] else -1.0, None) for n in names},
+           {n: (-1.0 if diagonal[n] else 1.0, None) for n in names}][:draws]
+    rng = np.random.default_rng(seed)
+    while len(out) < draws:
+        out.append({n: (float(rng.choice((-1.0, 1.0))), float(rng.uniform(-0.8, 0.8))) for n in names})
+    return out
+
+
+def iae_interval(models, loops: LoopSettings, steps: StepSequence, bands, plant: SampledPlant, data,
+                 nominal: Performance, draws: int = BAND_DRAWS, seed: int = 0) -> IaeInterval:
+    r"""
+    The predicted IAE of ``loops.pids`` over plants drawn inside each element's uncertainty band.
+
+    Each drawn plant perturbs every element multiplicatively, :math:`G'_{d,ij} = G_{d,ij}
+    (1 + s_{ij} W_{ij} A_{ij})`: :math:`W_{ij}` the causal minimum-phase filter whose magnitude is
+    the band's relative radius :math:`ho_{ij}(\omega)` (:meth:`UncertaintyBands.relative_radius`,
+    on an FFT grid of four times the sequence), :math:`s_{ij} = \pm 1`, and :math:`A_{ij}` 1 or a
+    first-order all-pass :math:`(z^{-1} - lpha)/(1 - lpha z^{-1})` with :math:`lpha` uniform
+    in (-0.8, 0.8).  So every drawn element lies on the boundary of its band at every frequency
+    (:math:`|G' - G| = ho|G|`, the disc of the worst-case Ms), is causal, and keeps the nominal's
+    delay.  The first four draws are structured (all :math:`s = +1`; all -1; +1 on the diagonal
+    and -1 off it; the reverse, with :math:`A = 1`), the others random (seeded).  Each draw's
+    closed loop is checked by the generalised Nyquist criterion on the grid of ``data`` and, when
+    stable, simulated as the nominal is (:func:`fracid_ros.core.closed_loop.simulate_loops`).
+
+    What it is: the range of the prediction over a finite set of plants consistent with the
+    bands, the nominal included; its ends are lower bounds of the range over the whole band
+    (more draws widen it).  What it is not: a confidence interval: the draws are not weighted by
+    the identification's probability, and each sits at the full 95 % radius at every frequency at
+    once, which a per-frequency band does not imply (so it is wide in magnitude); it does not
+    hold the mismatch of a nonlinear plant or of a wrong structure that the band itself misses.
+    """
+    h = loops.sample_time
+    r = steps.setpoints(h)
+    length = r.shape[1]
+    names = sorted(models)
+    size = _next_pow2(4 * length)
+    wq = 2.0 * math.pi * np.arange(size // 2 + 1) / (size * h)
+    filters, on_grid = {}, {}
+    for name in names:
+        rho = bands.relative_radius(name, models[name], wq)
+        if not np.all(np.isfinite(rho)):
+            inf = (math.inf,) * loops.n
+            return IaeInterval(inf, inf, math.inf, math.inf, 0, 0,
+                               f'the uncertainty band of {name} is unbounded: the IAE is not bounded by the band')
+        spectrum = _minimum_phase(rho, size)
+        filters[name] = np.fft.irfft(spectrum, size)[:length]
+        on_grid[name] = np.interp(data.w, wq, spectrum.real) + 1j * np.interp(data.w, wq, spectrum.imag)
+    pulses = plant.pulses[:, :, :length]
+    n = loops.n
+    c = [pid_frequency_response(p, data.w, h)[None] for p in loops.pids]
+    integrators = sum(int(p.ki != 0) for p in loops.pids)
+    q = np.exp(-1j * data.w * h)
+    iae = [np.asarray(nominal.iae, dtype=float)]
+    unstable = 0
+    for draw in _band_draws(names, draws, seed):
+        perturbed = pulses.copy()
+        factor = {}
+        for name in names:
+            o, i = int(name[1]) - 1, int(name[2]) - 1
+            sign, alpha = draw[name]
+            if alpha is None:
+                kernel, allpass = filters[name], 1.0
+            else:
+                impulse = np.concatenate([[-alpha], (1.0 - alpha * alpha) * alpha ** np.arange(length - 1)])
+                kernel = causal_convolve(impulse, filters[name], length)
+                allpass = (q - alpha) / (1.0 - alpha * q)
+            perturbed[o, i] += sign * causal_convolve(pulses[o, i], kernel, length)
+            factor[name] = 1.0 + sign * on_grid[name] * allpass
+        g = np.array([[data.g[a, b] * factor[f'g{loops.pairing[a][0] + 1}{loops.pairing[b][1] + 1}']
+                       for b in range(n)] for a in range(n)])
+        _, det = _loop_sensitivities(g, c)
+        if abs(float(_encirclements(det, integrators)[0])) >= 0.25:
+            unstable += 1
+            iae.append(np.full(n, math.inf))
+            continue
+        resp = simulate_loops(SampledPlant(perturbed, h), loops, r)
+        perf = performance(resp, steps, loops)
+        iae.append(np.asarray(perf.iae, dtype=float) if perf.finite else np.full(n, math.inf))
+    iae = np.array(iae)
+    totals = np.sum(iae, axis=1)
+    reason = f'{unstable} of {draws} plants in the band are not stabilised by these gains' if unstable else ''
+    return IaeInterval(tuple(float(v) for v in iae.min(axis=0)), tuple(float(v) for v in iae.max(axis=0)),
+                       float(totals.min()), float(totals.max()), int(draws), unstable, reason)

@@ -58,9 +58,10 @@ from fracid_ros.core.models import model_kernel
 from fracid_ros.core.pid import LoopSettings
 from fracid_ros.core.pid import PidSettings
 
-__all__ = ['ALIAS_TERMS', 'ELEMENTS', 'FrequencyData', 'Robustness', 'element_names', 'frequency_grid',
-           'lcm_max', 'loop_sensitivities', 'model_size', 'pid_frequency_response', 'return_difference',
-           'robustness', 'sampled_frequency_response', 'sensitivity_curves', 'small_solve']
+__all__ = ['ALIAS_TERMS', 'ELEMENTS', 'FrequencyData', 'Robustness', 'UncertaintyBands', 'WorstCase',
+           'element_names', 'frequency_grid', 'lcm_max', 'loop_sensitivities', 'model_size', 'pid_frequency_response',
+           'return_difference', 'robustness', 'sampled_frequency_response', 'sensitivity_curves', 'small_solve',
+           'worst_case', 'worst_case_sensitivities']
 
 #: The elements of a TITO plant.
 ELEMENTS = ('g11', 'g12', 'g21', 'g22')
@@ -510,3 +511,375 @@ def return_difference(g: np.ndarray, c: np.ndarray) -> np.ndarray:
     ret[np.arange(n), np.arange(n)] += 1.0
     with np.errstate(all='ignore'):
         return small_solve(ret)[1]
+
+
+# --------------------------------------------------------------------------------------------
+# Robustness over the identified model's uncertainty bands
+
+#: A band radius at or above this is unbounded (the model message's 1e300; JSON null, inf).
+UNBOUNDED_RADIUS = 1e299
+#: Coordinate-ascent passes over the elements per frequency (the search; the evaluation takes more).
+WORST_CASE_PASSES = 2
+
+
+def _radius_array(name: str, key: str, values) -> np.ndarray:
+    try:
+        out = np.array([math.inf if v is None else float(v) for v in values], dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f'the band of {name}: {key} must be a list of numbers; got {values!r}') from None
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class UncertaintyBands:
+    r"""
+    Each element's 95 % band: the disc of radius :math:`r_{ij}(\omega)` about the nominal :math:`g_{ij}(j\omega)`.
+
+    ``frequencies[name]`` (rad/s, >= 0) and ``radius[name]`` (>= 0; 1e300, inf or None: unbounded)
+    by element name ``gij``, as the identifier gives them (the model JSON's ``uncertainty``, the
+    model message's ``g.band_frequencies`` and ``g.band_radius``).
+
+    On another frequency grid (:meth:`relative_radius`) the band is carried as its *relative*
+    radius :math:`\rho_{ij} = r_{ij}/|g_{ij}|`, interpolated linearly in :math:`\log\omega` between
+    the band's frequencies, linearly in :math:`\omega` from its value at 0 up to the lowest
+    positive one, and held beyond the highest (the band ends at the element's phase crossover
+    :math:`\omega_c`, at most half the Nyquist frequency: above it the relative uncertainty is
+    taken to stay what it is at :math:`\omega_c`, a multiplicative band, since the absolute radius
+    there says nothing about the fall of :math:`|g|`).  The relative radius is smooth where a
+    resonance makes :math:`r` and :math:`|g|` peak together, which a sparse band would miss in
+    absolute terms.  A stretch between two frequencies of which one is unbounded is unbounded.
+    The sampled loop sees the disc of radius :math:`\rho_{ij}(\omega)\,|G_{d,ij}(e^{j\omega h})|`
+    about the sampled response (:meth:`loop_radius`): exact for the base-band term of the alias
+    sum, the aliases of the band itself neglected (the band lies below half the Nyquist frequency).
+    """
+
+    frequencies: dict
+    radius: dict
+
+    def __post_init__(self) -> None:
+        freqs, radii = {}, {}
+        for name in self.radius:
+            if name not in self.frequencies:
+                raise ValueError(f'the band of {name} has radii but no frequencies')
+            w = _radius_array(name, 'frequencies', self.frequencies[name])
+            r = _radius_array(name, 'radius', self.radius[name])
+            if w.size == 0 or w.shape != r.shape:
+                raise ValueError(f'the band of {name} needs as many radii as frequencies (at least one); got '
+                                 f'{w.size} frequencies and {r.size} radii')
+            if not np.all(np.isfinite(w)) or np.any(w < 0):
+                raise ValueError(f'the band of {name}: frequencies must be finite and >= 0 rad/s; got {w.tolist()}')
+            if np.any(np.isnan(r)) or np.any(r < 0):
+                raise ValueError(f'the band of {name}: radii must be >= 0 (1e300 or null: unbounded); got '
+                                 f'{r.tolist()}')
+            order = np.argsort(w, kind='stable')
+            freqs[name] = w[order]
+            radii[name] = np.where(r >= UNBOUNDED_RADIUS, math.inf, r[order])
+        object.__setattr__(self, 'frequencies', freqs)
+        object.__setattr__(self, 'radius', radii)
+
+    @classmethod
+    def from_uncertainty(cls, uncertainty) -> 'UncertaintyBands':
+        """From the model JSON's ``uncertainty``: ``{name: {'frequencies': [...], 'radius': [...], ...}}``."""
+        if not isinstance(uncertainty, dict):
+            raise ValueError(f'uncertainty must be an object of element bands; got {type(uncertainty).__name__}')
+        bad = [k for k, v in uncertainty.items() if not (isinstance(v, dict) and 'frequencies' in v and 'radius' in v)]
+        if bad:
+            raise ValueError(f'uncertainty: the band of {", ".join(map(str, bad))} has no frequencies and radius')
+        return cls({k: v['frequencies'] for k, v in uncertainty.items()},
+                   {k: v['radius'] for k, v in uncertainty.items()})
+
+    @classmethod
+    def from_values(cls, values: dict) -> 'UncertaintyBands':
+        """From the ``model`` message's values: ``g.band_frequencies`` and ``g.band_radius`` of each element g."""
+        freqs, radii = {}, {}
+        for key, value in values.items():
+            m = re.fullmatch(r'(g[1-9][1-9])\.band_(frequencies|radius)', str(key))
+            if m:
+                (freqs if m.group(2) == 'frequencies' else radii)[m.group(1)] = value
+        lone = sorted(set(freqs) ^ set(radii))
+        if lone:
+            raise ValueError(f'the model values hold band_frequencies and band_radius of different elements: '
+                             f'{", ".join(lone)} has only one of them')
+        return cls(freqs, radii)
+
+    @classmethod
+    def relative(cls, models, relative, frequencies=(0.0, 1.0)) -> 'UncertaintyBands':
+        """Bands of a constant relative radius (``relative``: one number, or one per element name)."""
+        out_w, out_r = {}, {}
+        for name, model in models.items():
+            rho = relative[name] if isinstance(relative, dict) else relative
+            w = np.asarray(frequencies, dtype=float)
+            out_w[name] = w
+            out_r[name] = float(rho) * np.abs(model.frequency_response(w))
+        return cls(out_w, out_r)
+
+    def missing(self, names) -> tuple:
+        """The element names of ``names`` without a band."""
+        return tuple(n for n in names if n not in self.radius)
+
+    def relative_radius(self, name: str, model, w: ArrayLike) -> np.ndarray:
+        """:math:`\\rho(\\omega) = r/|g|` of ``name`` (nominal ``model``) at ``w`` (class docstring); inf: none."""
+        w = np.asarray(w, dtype=float)
+        f, r = self.frequencies[name], self.radius[name]
+        with np.errstate(divide='ignore', invalid='ignore'):
+            rel = np.where(np.isinf(r), math.inf, r / np.maximum(np.abs(model.frequency_response(f)), 1e-300))
+        unbounded = np.isinf(rel).astype(float)
+        rel = np.where(np.isinf(rel), 0.0, rel)
+        pos = f > 0
+        if not np.any(pos):
+            value = np.full(w.shape, rel[-1])
+            return np.where(unbounded[-1] > 0, math.inf, value)
+        lf = np.log(f[pos])
+        with np.errstate(divide='ignore'):
+            lw = np.log(np.maximum(w, 1e-300))
+        value = np.interp(lw, lf, rel[pos])
+        flag = np.interp(lw, lf, unbounded[pos])
+        if f[0] == 0 and f[pos][0] > 0:
+            below = w < f[pos][0]
+            t = np.clip(w / f[pos][0], 0.0, 1.0)
+            value = np.where(below, rel[0] + (rel[pos][0] - rel[0]) * t, value)
+            flag = np.where(below, unbounded[0] + (unbounded[pos][0] - unbounded[0]) * t, flag)
+        return np.where(flag > 0, math.inf, value)
+
+    def loop_radius(self, models, pairing, data: 'FrequencyData') -> np.ndarray:
+        """
+        (n, n, nw) radii about the sampled responses ``data.g``, loop order: :math:`\\rho_{m_i a_j}|\\tilde G_{d,ij}|`.
+
+        :raises ValueError: an element without a band (named).
+        """
+        n = len(pairing)
+        names = element_names(n)
+        missing = self.missing(names)
+        if missing:
+            raise ValueError(f'the model has no uncertainty band for {", ".join(missing)} (each element needs '
+                             f'its band_frequencies and band_radius, the model JSON\'s "uncertainty")')
+        out = np.empty(data.g.shape)
+        for i in range(n):
+            for j in range(n):
+                name = f'g{pairing[i][0] + 1}{pairing[j][1] + 1}'
+                rho = self.relative_radius(name, models[name], data.w)
+                with np.errstate(invalid='ignore'):
+                    out[i, j] = np.where(np.isinf(rho), math.inf, rho * np.abs(data.g[i, j]))
+        return out
+
+
+def unbounded_band(radius: np.ndarray, w: np.ndarray, pairing) -> str | None:
+    """
+    Why the worst case over ``radius`` (loop order, :meth:`UncertaintyBands.loop_radius`) is unbounded, or None.
+
+    Names each element whose band is unbounded on the grid and the frequency span.
+    """
+    bad = ~np.isfinite(radius)
+    if not np.any(bad):
+        return None
+    parts = []
+    n = len(pairing)
+    for i in range(n):
+        for j in range(n):
+            if np.any(bad[i, j]):
+                k = np.flatnonzero(bad[i, j])
+                parts.append(f'g{pairing[i][0] + 1}{pairing[j][1] + 1} at {w[k[0]]:.4g} .. {w[k[-1]]:.4g} rad/s')
+    return ('the uncertainty band is unbounded (radius 1e300: the fit\'s covariance says nothing there) for '
+            + ', '.join(parts) + ': the worst-case Ms over the band is infinite there')
+
+
+def _disc_maximum(a, b, c, d, r):
+    r"""
+    The maximum of :math:`|T(\delta)|`, :math:`T = (a\delta + b)/(c\delta + d)`, on :math:`|\delta| \le r`, and where.
+
+    With :math:`D = |d|^2 - r^2|c|^2 > 0` (the pole :math:`-d/c` outside the disc) the image of
+    the disc is the disc of centre :math:`(b\bar d - a\bar c r^2)/D` and radius
+    :math:`r|ad - bc|/D`, so the maximum is :math:`|\mathrm{centre}| + \mathrm{radius}` at
+    :math:`w^* = \mathrm{centre}\,(1 + \mathrm{radius}/|\mathrm{centre}|)`, reached at
+    :math:`\delta^* = (d w^* - b)/(a - c w^*)`; :math:`D \le 0`: unbounded (inf, and
+    :math:`\delta^*` = NaN).  Elementwise on arrays.
+    """
+    with np.errstate(all='ignore'):
+        r2 = r * r
+        big_d = np.abs(d) ** 2 - r2 * np.abs(c) ** 2
+        centre = (b * np.conj(d) - a * np.conj(c) * r2) / big_d
+        rad = r * np.abs(a * d - b * c) / big_d
+        size = np.abs(centre)
+        peak = size + rad
+        direction = np.where(size > 0, centre / np.where(size > 0, size, 1.0), 1.0)
+        target = centre + rad * direction
+        delta = (d * target - b) / (a - c * target)
+        fine = (big_d > 0) & np.isfinite(peak)
+        peak = np.where(fine, peak, math.inf)
+        delta = np.where(fine & np.isfinite(delta), delta, np.nan)
+    return peak, delta
+
+
+def worst_case_sensitivities(g: np.ndarray, c: np.ndarray, radius: np.ndarray,
+                             passes: int = WORST_CASE_PASSES) -> np.ndarray:
+    r"""
+    Each loop's worst-case :math:`|S_i|` over the elements' discs, every element independently.
+
+    Parameters
+    ----------
+    g : ndarray (n, n, nw)
+        The sampled plant in loop order (nominal).
+    c : ndarray (n, B, nw)
+        The loops' controller responses.
+    radius : ndarray (n, n, nw)
+        Each element's disc radius about ``g`` (:meth:`UncertaintyBands.loop_radius`); inf: unbounded.
+    passes : int
+        Coordinate-ascent passes over the elements.
+
+    Returns
+    -------
+    ndarray (n, B, nw)
+        :math:`\max |S_i(j\omega)|` over :math:`\tilde g_{kl} + \delta_{kl}`, :math:`|\delta_{kl}| \le r_{kl}(\omega)`;
+        inf where it is unbounded (a plant in the band puts :math:`\det(I + \tilde G C)` through 0).
+
+    Notes
+    -----
+    One element at a time.  Perturbing :math:`\tilde g_{kl}` by :math:`\delta` adds the rank-one
+    term :math:`\delta c_l e_k e_l^T` to the return difference :math:`M = I + \tilde G C`, and with
+    :math:`X = M^{-1}` (Sherman-Morrison)
+
+    .. math::
+
+        S_i(\delta) = [(M + \delta c_l e_k e_l^T)^{-1}]_{ii}
+            = \frac{X_{ii} + \delta c_l (X_{ii} X_{lk} - X_{ik} X_{li})}{1 + \delta c_l X_{lk}},
+
+    a linear-fractional (Möbius) function of :math:`\delta`: the disc :math:`|\delta| \le r` maps
+    to a disc, and the maximum of :math:`|S_i|` over it is in closed form (:func:`_disc_maximum`).
+    For two loops this is the familiar :math:`1/S_1 = 1 + c_1 g_{11} - c_1 c_2 g_{12} g_{21}/(1 +
+    c_2 g_{22})`: linear in :math:`g_{11}`, :math:`g_{12}`, :math:`g_{21}` and bilinear in
+    :math:`g_{22}`; for :math:`g_{11}` alone the worst case is
+    :math:`1/(|1/S_1| - r_{11}|c_1|)` (SISO: :math:`1/(|1 + L| - r|C|)`).  With all elements free,
+    :math:`S_i` is multilinear-fractional in them and the joint maximum over the polydisc is
+    sought by coordinate ascent: each step moves one element to its exact maximiser on its disc
+    (about the nominal), given the others, and updates :math:`X` by the rank-one formula; the
+    value never decreases.  The first pass from the nominal aligns each element's first-order
+    effect (the linearised worst case :math:`|S_i| + \sum |\partial S_i/\partial g_{kl}| r_{kl}`
+    to first order); the further passes correct for the curvature.  It is a lower bound of the
+    true maximum that a test holds within 1e-3 of dense sampling of the discs' boundaries for
+    two loops.  The last value is recomputed from the perturbed plant (for two loops by the same
+    closed form as the nominal), so a zero radius gives the nominal :math:`|S_i|` bit for bit.
+
+    What it assumes: the band is a frequency-by-frequency set (every element anywhere in its
+    disc at each frequency, independently of the other frequencies and elements), which is more
+    than any one plant of the identified family can do, so the worst case is conservative; a
+    band that is a 95 % region per element and frequency makes no joint probability statement.
+    If every loop's worst case is finite at every frequency, no plant in the band has
+    :math:`\det(I + \tilde G C) = 0` on the unit circle at those frequencies, so by zero
+    exclusion none that is continuous in :math:`\omega` from the nominal crosses into
+    instability (robust stability on the grid).
+    """
+    g = np.asarray(g)
+    c = np.asarray(c)
+    n = g.shape[0]
+    batch = c.shape[1]
+    radius = np.asarray(radius, dtype=float)
+    unbounded = np.any(~np.isfinite(radius), axis=(0, 1))
+    r = np.where(np.isfinite(radius), radius, 0.0)
+    active = [(k, l) for k in range(n) for l in range(n) if np.any(r[k, l] > 0)]
+    out = np.empty((n, batch, g.shape[-1]))
+    ret0 = g[:, :, None, :] * c[None, :, :, :]
+    ret0[np.arange(n), np.arange(n)] += 1.0
+    eye = np.broadcast_to(np.eye(n)[:, :, None, None], ret0.shape)
+    with np.errstate(all='ignore'):
+        x0, _ = small_solve(ret0, eye)
+    for i in range(n):
+        x = x0.copy()
+        delta = np.zeros((n, n, batch, g.shape[-1]), dtype=complex)
+        infinite = np.zeros((batch, g.shape[-1]), dtype=bool)
+        with np.errstate(all='ignore'):
+            for _ in range(max(1, int(passes)) if active else 0):
+                for k, l in active:
+                    cl = c[l]
+                    current = delta[k, l]
+                    a = cl * (x[i, i] * x[l, k] - x[i, k] * x[l, i])
+                    cc = cl * x[l, k]
+                    b = x[i, i] - a * current
+                    d = 1.0 - cc * current
+                    peak, best = _disc_maximum(a, b, cc, d, r[k, l][None, :])
+                    infinite |= np.isinf(peak)
+                    best = np.where(np.isfinite(best) & (r[k, l][None, :] > 0), best, current)
+                    step = best - current
+                    scale = step * cl / (1.0 + step * cl * x[l, k])
+                    x = x - scale * x[:, k][:, None] * x[l, :][None, :]
+                    delta[k, l] = best
+        perturbed = g[:, :, None, :] + delta
+        if n == 2:
+            s1, s2, _ = _sensitivities(perturbed, c[0], c[1])
+            s_i = (s1, s2)[i]
+        else:
+            ret = perturbed * c[None, :, :, :]
+            ret[np.arange(n), np.arange(n)] += 1.0
+            with np.errstate(all='ignore'):
+                inv, _ = small_solve(ret, eye)
+            s_i = np.abs(inv[i, i])
+        out[i] = np.where(infinite | unbounded[None, :], math.inf, s_i)
+    return out
+
+
+@dataclass(frozen=True)
+class WorstCase:
+    """
+    Each loop's worst-case Ms over the model's uncertainty bands (:func:`worst_case_sensitivities`).
+
+    ``ms`` and ``w_peak`` by loop (inf: unbounded at some frequency, ``reason`` says where);
+    ``robustly_stable``: the nominal loop stable and every worst case finite on the grid (zero
+    exclusion, see :func:`worst_case_sensitivities`).
+    """
+
+    ms: tuple
+    w_peak: tuple
+    robustly_stable: bool
+    reason: str = ''
+
+    def to_dict(self) -> dict:
+        return {'ms': [v if math.isfinite(v) else None for v in self.ms], 'w_peak': list(self.w_peak),
+                'robustly_stable': self.robustly_stable, 'reason': self.reason}
+
+
+#: Coordinate-ascent passes of :func:`worst_case` (an evaluation, not the search).
+EVALUATION_PASSES = 4
+
+
+def worst_case(models, loops: LoopSettings, bands: UncertaintyBands, data: FrequencyData | None = None,
+               nominal: Robustness | None = None, refine: bool = True,
+               passes: int = EVALUATION_PASSES) -> WorstCase:
+    """
+    The worst-case Ms of each loop (the others closed) over ``bands``, on the grid of :func:`robustness`.
+
+    ``nominal``: the nominal :class:`Robustness` (for its stability; computed when None); each
+    peak is refined between its grid neighbours as the nominal one is.
+    """
+    models = _check_models(models, loops.n)
+    h = loops.sample_time
+    if data is None:
+        data = FrequencyData.build(models, loops.pairing, h)
+    if nominal is None:
+        nominal = robustness(models, loops, data)
+    radius = bands.loop_radius(models, loops.pairing, data)
+    reason = unbounded_band(radius, data.w, loops.pairing) or ''
+    c = np.stack([pid_frequency_response(p, data.w, h)[None] for p in loops.pids])
+    s = worst_case_sensitivities(data.g, c, radius, passes)
+    ms, wp = [], []
+    for i in range(loops.n):
+        curve = s[i, 0]
+        if not np.all(np.isfinite(curve)):
+            k = np.flatnonzero(~np.isfinite(curve))
+            ms.append(math.inf)
+            wp.append(float(data.w[k[0]]))
+            if not reason:
+                reason = (f'loop {i + 1}: a plant in the band puts the loop on the stability boundary at '
+                          f'{data.w[k[0]]:.4g} .. {data.w[k[-1]]:.4g} rad/s (the worst-case |S| is unbounded)')
+            continue
+
+        def neg(logw, i=i):
+            w = np.atleast_1d(np.exp(logw))
+            point = FrequencyData(w, _point_response(models, loops.pairing, h, w), h)
+            rad = bands.loop_radius(models, loops.pairing, point)
+            cw = np.stack([pid_frequency_response(p, w, h)[None] for p in loops.pids])
+            value = worst_case_sensitivities(point.g, cw, rad, passes)[i, 0, 0]
+            return -float(value) if math.isfinite(value) else -1e300
+        peak, w_peak = _peak(curve, data.w, neg if refine else None)
+        ms.append(peak)
+        wp.append(w_peak)
+    stable = bool(nominal.stable and all(math.isfinite(v) for v in ms))
+    return WorstCase(tuple(ms), tuple(wp), stable, reason)

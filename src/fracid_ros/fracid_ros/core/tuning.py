@@ -11,7 +11,8 @@ The modules, one concept each (this one keeps every public name importable from 
 the graph's names):
 
 * :mod:`fracid_ros.core.pid`: controller settings, the n loops, the discrete PID law;
-* :mod:`fracid_ros.core.robustness`: frequency responses of the sampled loops, Ms, stability;
+* :mod:`fracid_ros.core.robustness`: frequency responses of the sampled loops, Ms, stability, and the
+  worst-case Ms over the model's uncertainty bands;
 * :mod:`fracid_ros.core.sampled_plant`: the pulse responses from the operational-matrix kernels;
 * :mod:`fracid_ros.core.closed_loop`: the closed loops simulated at the sample instants;
 * :mod:`fracid_ros.core.performance`: setpoint-step sequences and their performance;
@@ -31,8 +32,10 @@ from fracid_ros.core.design import Evaluation
 from fracid_ros.core.design import TuningResult
 from fracid_ros.core.design import design
 from fracid_ros.core.design import evaluate
+from fracid_ros.core.performance import IaeInterval
 from fracid_ros.core.performance import Performance
 from fracid_ros.core.performance import StepSequence
+from fracid_ros.core.performance import iae_interval
 from fracid_ros.core.performance import performance
 from fracid_ros.core.performance import performance_arrays
 from fracid_ros.core.pid import ANTI_WINDUP_MODES
@@ -49,6 +52,8 @@ from fracid_ros.core.robustness import ALIAS_TERMS
 from fracid_ros.core.robustness import ELEMENTS
 from fracid_ros.core.robustness import FrequencyData
 from fracid_ros.core.robustness import Robustness
+from fracid_ros.core.robustness import UncertaintyBands
+from fracid_ros.core.robustness import WorstCase
 from fracid_ros.core.robustness import element_names
 from fracid_ros.core.robustness import frequency_grid
 from fracid_ros.core.robustness import lcm_max
@@ -58,19 +63,22 @@ from fracid_ros.core.robustness import pid_frequency_response
 from fracid_ros.core.robustness import robustness
 from fracid_ros.core.robustness import sampled_frequency_response
 from fracid_ros.core.robustness import sensitivity_curves
+from fracid_ros.core.robustness import worst_case
+from fracid_ros.core.robustness import worst_case_sensitivities
 from fracid_ros.core.sampled_plant import OVERSAMPLE
 from fracid_ros.core.sampled_plant import SampledPlant
 from fracid_ros.core.sampled_plant import step_response_points
 
 __all__ = [
     'ALIAS_TERMS', 'ANTI_WINDUP_MODES', 'BltResult', 'ClosedLoopResponse', 'DesignOptions', 'DiscretePid',
-    'ELEMENTS', 'Evaluation', 'FrequencyData', 'LoopSettings', 'MAX_LOOPS', 'OVERSAMPLE', 'Performance',
-    'PidSettings', 'Robustness', 'SampledPlant', 'StepSequence', 'TuningResult', 'blt', 'design',
-    'element_names', 'evaluate', 'frequency_grid', 'lcm_max', 'loop_sensitivities', 'model_size',
+    'ELEMENTS', 'Evaluation', 'FrequencyData', 'IaeInterval', 'LoopSettings', 'MAX_LOOPS', 'OVERSAMPLE',
+    'Performance', 'PidSettings', 'Robustness', 'SampledPlant', 'StepSequence', 'TuningResult', 'UncertaintyBands',
+    'WorstCase', 'blt', 'design', 'element_names', 'evaluate', 'frequency_grid', 'iae_interval', 'lcm_max',
+    'loop_sensitivities', 'model_size',
     'models_from_parameters', 'performance', 'performance_arrays',
     'performance_from_record', 'pid_frequency_response', 'relay_pid_parameters', 'relay_ultimate',
     'robustness', 'sampled_frequency_response', 'sensitivity_curves', 'simulate_loops', 'step_response_points',
-    'ultimate_from_model', 'ziegler_nichols',
+    'ultimate_from_model', 'worst_case', 'worst_case_sensitivities', 'ziegler_nichols',
 ]
 
 
