@@ -7,7 +7,10 @@ parameter file (``--params FILE.yaml``, ``loops: n`` and groups loop1 .. loopn),
 PIDs jointly on the model (:func:`fracid_ros.core.tuning.design`), and prints the old, the BLT
 reference and the new gains with their predicted Ms, IAE and overshoot.  ``--json OUT`` writes
 the result, ``--figure PNG`` the predicted step responses before and after, and each loop's
-|S(jw)| (the other loops closed) with the Ms limit.
+|S(jw)| (the other loops closed) with the Ms limit.  ``--robust`` holds each loop's worst-case Ms
+over the model's 95 % uncertainty bands (the model JSON's ``uncertainty``) under the limit instead
+of the nominal Ms, and prints the worst-case Ms and the predicted IAE's range over plants drawn
+inside the bands (``DesignOptions.robust``).
 
 Exit status: 0 when the new gains meet every constraint, 1 when they do not (printed with the
 reasons; the JSON is still written, marked ``"ok": false``), 2 for bad input.
@@ -83,6 +86,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                              'JSON\'s diagnostics.steady_state, else 0)')
     parser.add_argument('--seed', type=int, default=0, help='seed of the search (default 0)')
     parser.add_argument('--maxiter', type=int, default=60, help='generations of the search (default 60)')
+    parser.add_argument('--robust', action='store_true',
+                        help="hold the worst-case Ms over the model's uncertainty bands (the model JSON's "
+                             '"uncertainty") under the limit, not the nominal Ms; report the IAE\'s range over '
+                             'the bands')
+    parser.add_argument('--band-draws', type=int, default=tuning.DesignOptions.band_draws, metavar='N',
+                        help='plants drawn inside the bands for the IAE range with --robust (default %(default)s)')
     parser.add_argument('--json', type=Path, metavar='OUT', help='write the result here')
     parser.add_argument('--figure', type=Path, metavar='PNG',
                         help="plot the predicted step responses and each loop's |S(jw)| with the Ms limit")
@@ -194,13 +203,27 @@ def _u_operating(args, data: dict, pairing) -> tuple:
 # Output
 
 
+def read_bands(path: Path, data: dict) -> tuning.UncertaintyBands:
+    """The model JSON's ``uncertainty`` (each element's 95 % band) as :class:`tuning.UncertaintyBands`."""
+    uncertainty = data.get('uncertainty')
+    if not uncertainty:
+        raise TuneUsageError(f'{path}: --robust needs the model\'s uncertainty bands, the model JSON\'s "uncertainty" '
+                             f'(each element\'s frequencies and radius, as fracid identify --json writes it); this '
+                             f'model has none')
+    try:
+        return tuning.UncertaintyBands.from_uncertainty(uncertainty)
+    except ValueError as exc:
+        raise TuneUsageError(f'{path}: {exc}') from None
+
+
 def _gain_rows(label: str, ev: tuning.Evaluation | None) -> list[str]:
     if ev is None:
         return []
     rows = []
     for i, p in enumerate(ev.pids):
         rows.append(f'{label if i == 0 else "":8s} loop {i + 1}  {p.kp:11.5g} {p.ki:11.5g} {p.kd:11.5g} '
-                    f'{ev.robustness.ms[i]:6.3f} {ev.performance.iae[i]:10.4g} {ev.performance.overshoot[i]:7.1f}')
+                    f'{ev.robustness.ms[i]:6.3f} {ev.performance.iae[i]:10.4g} {ev.performance.overshoot[i]:7.1f}'
+                    + (f' {ev.worst_case.ms[i]:7.3f}' if ev.worst_case is not None else ''))
     if not ev.robustness.stable:
         rows[-1] += '   closed loop unstable'
     return rows
@@ -213,7 +236,8 @@ def report(result: tuning.TuningResult, source: str, loops: tuning.LoopSettings)
     lines = [f'# loops: {source}, h = {loops.sample_time:g} s, pairing {list(loops.pairing)}; steps '
              f'{list(steps.amplitudes)} every {steps.segment:.4g} s; Ms <= {list(o.loop_ms_limits(loops.n))}, '
              f'overshoot <= {o.overshoot_max:g} %',
-             f'{"":8s} {"":6s}  {"kp":>11s} {"ki":>11s} {"kd":>11s} {"Ms":>6s} {"IAE":>10s} {"OS %":>7s}']
+             f'{"":8s} {"":6s}  {"kp":>11s} {"ki":>11s} {"kd":>11s} {"Ms":>6s} {"IAE":>10s} {"OS %":>7s}'
+             + (f' {"Ms wc":>7s}' if result.new.worst_case is not None else '')]
     lines += _gain_rows('old', result.old)
     lines += _gain_rows('BLT', result.reference)
     lines += _gain_rows('new', result.new)
@@ -222,6 +246,16 @@ def report(result: tuning.TuningResult, source: str, loops: tuning.LoopSettings)
     lines.append(f'# predicted IAE total: old {old:.4g}, new {new:.4g}{change}'
                  + (f', BLT {result.reference.performance.iae_total:.4g}' if result.reference else '')
                  + f'; {result.evaluations} evaluations, {result.elapsed:.1f} s')
+    spread = result.new.iae_interval
+    if spread is not None:
+        lines.append(f'# predicted IAE of the new gains over {spread.draws} plants in the uncertainty band: '
+                     f'{spread.total_low:.4g} .. {spread.total_high:.4g} (nominal {new:.4g}; by loop '
+                     + ', '.join(f'{a:.4g} .. {b:.4g}' for a, b in zip(spread.low, spread.high)) + ')'
+                     + (f'; {spread.reason}' if spread.reason else ''))
+    if result.new.worst_case is not None:
+        lines.append('# Ms wc: the worst case over the uncertainty band (every element anywhere in its 95 % disc); '
+                     + ('held under the limit (--robust)' if o.robust else 'not constrained (nominal design)')
+                     + (f'; {result.new.worst_case.reason}' if result.new.worst_case.reason else ''))
     lines += [f'# not met: {r}' for r in result.reasons]
     lines += [f'# note: {n}' for n in result.notes]
     return '\n'.join(lines)
@@ -318,8 +352,10 @@ def tune(args) -> int:
     options = tuning.DesignOptions(ms_max=args.ms_max, overshoot_max=args.overshoot_max,
                                    setpoint_weights=args.setpoint_weights,
                                    saturation_max=args.saturation_max, structure=args.structure, steps=steps,
-                                   amplitudes=amplitudes, seed=args.seed, maxiter=args.maxiter)
-    result = tuning.design(models, loops, options)
+                                   amplitudes=amplitudes, seed=args.seed, maxiter=args.maxiter,
+                                   robust=args.robust, band_draws=args.band_draws)
+    bands = read_bands(args.model, data) if args.robust else None
+    result = tuning.design(models, loops, options, bands=bands)
     print(f'# {args.model}')
     for name in tuning.element_names(size):
         print(models[name].format(name))

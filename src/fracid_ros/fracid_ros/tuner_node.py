@@ -40,7 +40,10 @@ Interface (all names relative):
   (false by default: apply a design on an arriving model or ``tune``; the autotune verifies on
   the plant and applies what measures better either way), ``ms_max``,
   ``overshoot_max``, ``saturation_max`` (0: 5 % of a step segment), ``structure``,
-  ``setpoint_weights`` (design b and c too), ``steps``
+  ``setpoint_weights`` (design b and c too), ``robust`` (hold each loop's worst-case Ms over the
+  model's 95 % uncertainty bands, the model message's ``g.band_frequencies`` and ``g.band_radius``,
+  under ``ms_max``; the result and the log then carry the worst-case Ms and the predicted IAE's
+  range over plants in the bands; a model without bands fails with the elements named), ``steps``
   (the step sizes by loop; empty: relay_pid's setpoint steps), ``segment`` (0: from the model),
   ``maxiter``, ``seed``, ``service_timeout``, ``design_process`` (each design in a child
   process: :mod:`fracid_ros.worker_process`); ``autotune.settle_time``, ``lead``,
@@ -298,6 +301,13 @@ def _measured(perf):
             'saturation_run': list(perf.saturation_run), 'finite': perf.finite}
 
 
+def _interval_text(low, high):
+    """``low .. high`` of an IAE interval (None or inf: unbounded)."""
+    def text(v):
+        return 'inf' if v is None or not math.isfinite(v) else f'{v:.4g}'
+    return f'{text(low)} .. {text(high)}'
+
+
 def _described(description, lo, hi):
     descriptor = _range(lo, hi)
     descriptor.description = description
@@ -338,6 +348,10 @@ class TunerNode(Node):
             additional_constraints='pid or pi'))
         self.declare_parameter('setpoint_weights', False, ParameterDescriptor(
             description='design the setpoint weights b and c too (in [0, 1]); false: keep the running ones'))
+        self.declare_parameter('robust', False, ParameterDescriptor(
+            description="hold each loop's worst-case Ms over the model's 95 % uncertainty bands (the model "
+                        'message\'s g.band_frequencies and g.band_radius) under ms_max, not only the nominal Ms; '
+                        "report the predicted IAE's range over plants in the bands"))
         # statically typed (an empty list has no type of its own), [] when no override gave a value
         if self.declare_parameter('steps', Parameter.Type.DOUBLE_ARRAY, ParameterDescriptor(
                 description='setpoint step size of each loop in the design criterion (empty: relay_pid\'s '
@@ -391,6 +405,7 @@ class TunerNode(Node):
             raise ValueError(f"structure must be 'pid' or 'pi'; got {self.get_parameter('structure').value!r}")
 
         self._models = None
+        self._bands = (None, None)     # (models, their UncertaintyBands or the reason there are none)
         self._u_command = None
         self._busy = False
         self._worker = None
@@ -474,6 +489,12 @@ class TunerNode(Node):
             return
         # n loops from the element names (g11 .. gnn); whether relay_pid runs n loops is checked
         # when the loops are read for a design (the model names none of relay_pid's parameters)
+        try:
+            bands = tuning.UncertaintyBands.from_values(values)
+        except ValueError as exc:
+            bands = f'the model\'s uncertainty bands cannot be read: {exc}'
+        with self._lock:
+            self._bands = (models, bands)
         self._models = models
         with self._lock:
             self._model_count += 1
@@ -623,13 +644,27 @@ class TunerNode(Node):
             saturation_max=saturation or None, structure=self.get_parameter('structure').value,
             setpoint_weights=self.get_parameter('setpoint_weights').value,
             steps=tuning.StepSequence(amplitudes, segment) if segment else None, amplitudes=amplitudes,
-            maxiter=self.get_parameter('maxiter').value, seed=self.get_parameter('seed').value)
+            maxiter=self.get_parameter('maxiter').value, seed=self.get_parameter('seed').value,
+            robust=self.get_parameter('robust').value)
+
+    def _bands_of(self, models, options):
+        """The uncertainty bands that came with ``models`` for a robust design (None otherwise); raise without."""
+        if not options.robust:
+            return None
+        with self._lock:
+            of, bands = self._bands
+        if of is not models:
+            raise ValueError('robust is true but the uncertainty bands of this model were not kept')
+        if isinstance(bands, str):
+            raise ValueError(f'robust is true but {bands}')
+        return bands
 
     def _run_design(self, models, loops, options):
         """:func:`tuning.design` in a child process (``design_process``) or in this thread."""
+        bands = self._bands_of(models, options)
         if not self.get_parameter('design_process').value:
-            return tuning.design(models, loops, options)
-        call = ProcessCall(tuning.design, models, loops, options)
+            return tuning.design(models, loops, options, bands=bands)
+        call = ProcessCall(tuning.design, models, loops, options, bands=bands)
         with self._calls_lock:
             self._calls.add(call)
         if self._closing:
@@ -985,6 +1020,11 @@ class TunerNode(Node):
                           'ms': list(result.old.robustness.ms)},
                   'new': {'pids': [p.as_dict() for p in result.pids], 'predicted': _measured(result.new.performance),
                           'ms': list(result.new.robustness.ms)}}
+        for key, ev in (('old', result.old), ('new', result.new)):
+            if ev.worst_case is not None:
+                report[key]['worst_case_ms'] = ev.worst_case.to_dict()['ms']
+            if ev.iae_interval is not None:
+                report[key]['predicted']['iae_interval'] = ev.iae_interval.to_dict()
         decision = decisions.after_design(result.ok, result.reasons)
         if decision is not None:
             return self._autotune_done(result, report, decision, started)
@@ -1138,8 +1178,10 @@ class TunerNode(Node):
         def iae(key, kind):
             v = report[key].get(kind)
             return 'n/a' if v is None else f"{v['iae_total']:.4g}"
+        spread = report['new']['predicted'].get('iae_interval')
+        band = '' if spread is None else (f' (band {_interval_text(spread["total_low"], spread["total_high"])})')
         line = (f'autotune {state}: IAE old {iae("old", "measured")} measured / {iae("old", "predicted")} predicted, '
-                f'new {iae("new", "measured")} / {iae("new", "predicted")}, Ms {max(report["new"]["ms"]):.3f}; '
+                f'new {iae("new", "measured")} / {iae("new", "predicted")}{band}, Ms {max(report["new"]["ms"]):.3f}; '
                 f'{reason} ({report["elapsed_s"]:.1f} s)')
         if kept:        # one call site per severity (above)
             self.get_logger().info(line)
@@ -1153,7 +1195,13 @@ class TunerNode(Node):
 
         def line(label, ev):
             ms = ' / '.join(f'{v:.3f}' for v in ev.robustness.ms)
-            return f'  {label} {gains(ev)}: Ms {ms}, IAE {ev.performance.iae_total:.4g}'
+            text = f'  {label} {gains(ev)}: Ms {ms}, IAE {ev.performance.iae_total:.4g}'
+            if ev.iae_interval is not None:
+                spread = ev.iae_interval
+                text += f' (over the uncertainty band {_interval_text(spread.total_low, spread.total_high)})'
+            if ev.worst_case is not None:
+                text += ', worst-case Ms ' + ' / '.join(f'{v:.3f}' for v in ev.worst_case.ms)
+            return text
         lines = [f'designed in {result.elapsed:.1f} s ({result.evaluations} evaluations):',
                  line('old', result.old), line('new', result.new)]
         if result.reference is not None:
