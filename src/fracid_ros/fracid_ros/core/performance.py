@@ -181,7 +181,7 @@ def performance(resp: ClosedLoopResponse, steps: StepSequence, loops: LoopSettin
 
 @dataclass(frozen=True)
 class IaeInterval:
-    """
+    r"""
     The range of the predicted IAE over plants drawn inside the model's uncertainty bands (:func:`iae_interval`).
 
     ``low`` and ``high`` by loop and ``total_low``, ``total_high`` (of :math:`\sum_i \mathrm{IAE}_i`,
@@ -207,7 +207,7 @@ class IaeInterval:
 
 
 def _minimum_phase(magnitude: np.ndarray, size: int) -> np.ndarray:
-    """
+    r"""
     The minimum-phase spectrum (``size // 2 + 1`` points of an rfft) of the given magnitude on the same points.
 
     The real cepstrum of :math:`\log|W|` folded onto positive quefrencies (Oppenheim and Schafer,
@@ -243,11 +243,13 @@ def iae_interval(models, loops: LoopSettings, steps: StepSequence, bands, plant:
 
     Each drawn plant perturbs every element multiplicatively, :math:`G'_{d,ij} = G_{d,ij}
     (1 + s_{ij} W_{ij} A_{ij})`: :math:`W_{ij}` the causal minimum-phase filter whose magnitude is
-    the band's relative radius :math:`ho_{ij}(\omega)` (:meth:`UncertaintyBands.relative_radius`,
+    the band's relative radius :math:`
+ho_{ij}(\omega)` (:meth:`UncertaintyBands.relative_radius`,
     on an FFT grid of four times the sequence), :math:`s_{ij} = \pm 1`, and :math:`A_{ij}` 1 or a
     first-order all-pass :math:`(z^{-1} - lpha)/(1 - lpha z^{-1})` with :math:`lpha` uniform
     in (-0.8, 0.8).  So every drawn element lies on the boundary of its band at every frequency
-    (:math:`|G' - G| = ho|G|`, the disc of the worst-case Ms), is causal, and keeps the nominal's
+    (:math:`|G' - G| = 
+ho|G|`, the disc of the worst-case Ms), is causal, and keeps the nominal's
     delay.  The first four draws are structured (all :math:`s = +1`; all -1; +1 on the diagonal
     and -1 off it; the reverse, with :math:`A = 1`), the others random (seeded).  Each draw's
     closed loop is checked by the generalised Nyquist criterion on the grid of ``data`` and, when

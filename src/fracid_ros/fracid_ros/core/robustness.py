@@ -519,7 +519,7 @@ def return_difference(g: np.ndarray, c: np.ndarray) -> np.ndarray:
 #: A band radius at or above this is unbounded (the model message's 1e300; JSON null, inf).
 UNBOUNDED_RADIUS = 1e299
 #: Coordinate-ascent passes over the elements per frequency (the search; the evaluation takes more).
-WORST_CASE_PASSES = 2
+WORST_CASE_PASSES = 1
 
 
 def _radius_array(name: str, key: str, values) -> np.ndarray:
@@ -696,13 +696,13 @@ def _disc_maximum(a, b, c, d, r):
     """
     with np.errstate(all='ignore'):
         r2 = r * r
-        big_d = np.abs(d) ** 2 - r2 * np.abs(c) ** 2
+        big_d = d.real ** 2 + d.imag ** 2 - r2 * (c.real ** 2 + c.imag ** 2)
         centre = (b * np.conj(d) - a * np.conj(c) * r2) / big_d
         rad = r * np.abs(a * d - b * c) / big_d
         size = np.abs(centre)
         peak = size + rad
-        direction = np.where(size > 0, centre / np.where(size > 0, size, 1.0), 1.0)
-        target = centre + rad * direction
+        # the farthest point of the image disc, centre (1 + rad/|centre|), and its preimage
+        target = centre * (1.0 + rad / size)
         delta = (d * target - b) / (a - c * target)
         fine = (big_d > 0) & np.isfinite(peak)
         peak = np.where(fine, peak, math.inf)
@@ -711,7 +711,7 @@ def _disc_maximum(a, b, c, d, r):
 
 
 def worst_case_sensitivities(g: np.ndarray, c: np.ndarray, radius: np.ndarray,
-                             passes: int = WORST_CASE_PASSES) -> np.ndarray:
+                             passes: int = WORST_CASE_PASSES, perturbations: bool = False):
     r"""
     Each loop's worst-case :math:`|S_i|` over the elements' discs, every element independently.
 
@@ -725,6 +725,8 @@ def worst_case_sensitivities(g: np.ndarray, c: np.ndarray, radius: np.ndarray,
         Each element's disc radius about ``g`` (:meth:`UncertaintyBands.loop_radius`); inf: unbounded.
     passes : int
         Coordinate-ascent passes over the elements.
+    perturbations : bool
+        Also return the maximisers: :math:`\delta` (n, n, n, B, nw), loop first, then the element.
 
     Returns
     -------
@@ -777,6 +779,7 @@ def worst_case_sensitivities(g: np.ndarray, c: np.ndarray, radius: np.ndarray,
     r = np.where(np.isfinite(radius), radius, 0.0)
     active = [(k, l) for k in range(n) for l in range(n) if np.any(r[k, l] > 0)]
     out = np.empty((n, batch, g.shape[-1]))
+    found = np.zeros((n, n, n, batch, g.shape[-1]), dtype=complex) if perturbations else None
     ret0 = g[:, :, None, :] * c[None, :, :, :]
     ret0[np.arange(n), np.arange(n)] += 1.0
     eye = np.broadcast_to(np.eye(n)[:, :, None, None], ret0.shape)
@@ -813,7 +816,9 @@ def worst_case_sensitivities(g: np.ndarray, c: np.ndarray, radius: np.ndarray,
                 inv, _ = small_solve(ret, eye)
             s_i = np.abs(inv[i, i])
         out[i] = np.where(infinite | unbounded[None, :], math.inf, s_i)
-    return out
+        if perturbations:
+            found[i] = delta
+    return (out, found) if perturbations else out
 
 
 @dataclass(frozen=True)
