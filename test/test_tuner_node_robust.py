@@ -10,6 +10,7 @@ import re
 import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray
+from fracid_ros.core.models import FractionalModel
 import numpy as np
 import pytest
 from rclpy.node import Node
@@ -19,8 +20,6 @@ from test_tuner_node import g1_event
 from test_tuner_node import graph
 from test_tuner_node import LATCHED
 from trms_sim.linear import plant_spec
-
-from fracid_ros.core.models import FractionalModel
 
 BAND_FREQUENCIES = [0.0, 0.01, 0.1, 0.5, 1.0]
 RELATIVE = 0.05

@@ -10,15 +10,14 @@ it is checked against dense sampling of the discs' boundaries refined by a local
 import itertools
 import json
 
-import numpy as np
-import pytest
-from scipy import optimize
-
 from fracid_ros import tune_cli
 from fracid_ros.core import tuning
 from fracid_ros.core.models import FractionalModel
 from fracid_ros.core.robustness import _sensitivities
 from fracid_ros.core.robustness import loop_sensitivities
+import numpy as np
+import pytest
+from scipy import optimize
 from trms_sim.linear import plant_spec
 
 
