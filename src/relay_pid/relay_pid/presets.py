@@ -50,10 +50,12 @@ from relay_pid.control import PidController
 from relay_pid.control import PidGains
 from relay_pid.control import Relay
 from relay_pid.control import relay_pid_controller
+from relay_pid.control import RelayPhase
+from relay_pid.control import RelaySettings
 from relay_pid.experiment import mixed_sinusoid
 from relay_pid.experiment import step_setpoint
 
-__all__ = ['PRESETS', 'get_preset', 'make_controller', 'make_setpoint']
+__all__ = ['PRESETS', 'get_preset', 'make_controller', 'make_setpoint', 'relay_phases']
 
 PRESETS: dict[str, dict[str, Any]] = {
     'G1': {
@@ -269,6 +271,21 @@ def make_controller(preset: str | dict[str, Any]) -> DecentralisedRelayPid:
             u_min=-math.inf if lo is None else lo, u_max=math.inf if hi is None else hi,
             bias=preset['bias'][i], anti_windup=preset['anti_windup']))
         relays.append(Relay(rel['height'][i], hysteresis=rel['hysteresis'][i],
-                            bias=rel['bias'][i], sign=rel['sign'][i]))
+                            bias=rel['bias'][i], sign=rel['sign'][i],
+                            dead_time=rel.get('dead_time', (0.0,) * len(preset['gains']))[i]))
     return relay_pid_controller(pids, relays, setpoints=make_setpoint(preset),
-                                pairing=preset['pairing'], relay_delays=rel['delay'])
+                                pairing=preset['pairing'], relay_delays=rel['delay'],
+                                relay_phases=relay_phases(preset))
+
+
+def relay_phases(preset: dict[str, Any]) -> tuple[RelayPhase, ...]:
+    """The later relay phases of a preset: ``preset['relay']['phases']``, each a dict of ``start``
+    (s after t0) and, by loop, ``height`` and optionally ``hysteresis``, ``bias``, ``dead_time``."""
+    phases = []
+    for phase in preset['relay'].get('phases', ()):
+        n = len(phase['height'])
+        settings = tuple(RelaySettings(phase['height'][i], phase.get('hysteresis', (0.0,) * n)[i],
+                                       phase.get('bias', (0.0,) * n)[i], phase.get('dead_time', (0.0,) * n)[i])
+                         for i in range(n))
+        phases.append(RelayPhase(phase['start'], settings))
+    return tuple(phases)
