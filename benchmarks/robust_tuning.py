@@ -19,6 +19,10 @@ measured on the plant:
   actual error).
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/robust_tuning.py --trms-model FILE [--plants G1,TRMS] [--json OUT]
+        [--figure PNG]
+
+``--figure`` draws, per case, each loop's Ms on the plant (nominal and robust design, the limit
+dashed) and the predicted total IAE with its interval over the band beside the measured one.
 """
 
 from __future__ import annotations
@@ -125,7 +129,7 @@ def g1_case(ms_max: float, maxiter: int) -> dict:
 
 
 def oracle_bands(models, exact, h) -> tuning.UncertaintyBands:
-    """1.1 |g_exact - g_model| on 0 and 200 log frequencies up to the Nyquist frequency (a band that holds the error)."""
+    """1.1 |g_exact - g_model| on 0 and 200 log frequencies up to Nyquist (a band that holds the error)."""
     w = np.concatenate([[0.0], np.logspace(-3, math.log10(math.pi / h), 200)])
     return tuning.UncertaintyBands({k: w for k in models},
                                    {k: 1.1 * np.abs(exact[k].frequency_response(w) - models[k].frequency_response(w))
@@ -170,6 +174,39 @@ def trms_case(path: Path, ms_max: float, maxiter: int) -> list:
     return out
 
 
+def plot(cases, path: Path, ms_max: float) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    from matplotlib import pyplot as plt
+    fig, axes = plt.subplots(2, len(cases), figsize=(3.6 * len(cases), 6.0), constrained_layout=True,
+                             squeeze=False)
+    for k, case in enumerate(cases):
+        rows = [r for r in case['rows'] if 'refused' not in r]
+        title = f"{case['plant']}, {'oracle' if case['bands'].startswith('oracle') else 'identifier'} band"
+        ax = axes[0, k]
+        for j, r in enumerate(rows):
+            ax.bar(np.arange(2) + 0.38 * j, r['ms_plant'], 0.36, label=r['design'],
+                   color=('tab:gray', 'tab:blue')[j % 2])
+        ax.axhline(ms_max, color='r', ls='--', lw=0.8)
+        ax.set_xticks(np.arange(2) + 0.19, ['loop 1', 'loop 2'])
+        ax.set_title(f'{title}\nMs on the plant', fontsize=9)
+        ax.legend(fontsize=8)
+        ax = axes[1, k]
+        for j, r in enumerate(rows):
+            lo, hi = r['iae_interval']['total_low'], r['iae_interval']['total_high']
+            pred = r['iae_predicted_total']
+            hi = pred * 3 if hi is None else hi
+            ax.errorbar([j], [pred], yerr=[[pred - lo], [hi - pred]], fmt='o', capsize=5,
+                        color=('tab:gray', 'tab:blue')[j % 2], label='predicted, band interval' if j == 0 else None)
+            ax.plot([j + 0.15], [r['iae_measured_total']], 'kx', label='measured' if j == 0 else None)
+        ax.set_xticks(range(len(rows)), [r['design'] for r in rows])
+        ax.set_xlim(-0.5, len(rows) - 0.5)
+        ax.set_title('IAE (sum over the loops)', fontsize=9)
+        ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     parser.add_argument('--plants', default='G1,TRMS')
@@ -177,6 +214,7 @@ def main(argv=None) -> int:
     parser.add_argument('--ms-max', type=float, default=1.6)
     parser.add_argument('--maxiter', type=int, default=60)
     parser.add_argument('--json', type=Path, default=HERE / 'results' / 'robust_tuning.json')
+    parser.add_argument('--figure', type=Path, metavar='PNG')
     args = parser.parse_args(argv)
     plants = args.plants.upper().split(',')
     if 'TRMS' in plants and args.trms_model is None:
@@ -194,6 +232,8 @@ def main(argv=None) -> int:
         'command': 'OPENBLAS_NUM_THREADS=1 python benchmarks/robust_tuning.py '
                    + ' '.join(argv if argv is not None else sys.argv[1:]),
         'ms_max': args.ms_max, 'cases': cases}, indent=1) + '\n')
+    if args.figure:
+        plot(cases, args.figure, args.ms_max)
     return 0
 
 

@@ -756,10 +756,17 @@ def worst_case_sensitivities(g: np.ndarray, c: np.ndarray, radius: np.ndarray,
     (about the nominal), given the others, and updates :math:`X` by the rank-one formula; the
     value never decreases.  The first pass from the nominal aligns each element's first-order
     effect (the linearised worst case :math:`|S_i| + \sum |\partial S_i/\partial g_{kl}| r_{kl}`
-    to first order); the further passes correct for the curvature.  It is a lower bound of the
-    true maximum that a test holds within 1e-3 of dense sampling of the discs' boundaries for
-    two loops.  The last value is recomputed from the perturbed plant (for two loops by the same
-    closed form as the nominal), so a zero radius gives the nominal :math:`|S_i|` bit for bit.
+    to first order); the further passes correct for the curvature.  The value is reached by a
+    plant in the discs (``perturbations`` returns it), so it is a lower bound of the true
+    maximum; the tests hold it within 1e-3 of a dense sampling of the four discs' boundaries,
+    refined by a local search, for two loops, and within 1e-4 of a local search from the best of
+    400 random plants for three loops where :math:`|S_i| < 3`.  Near the stability boundary the
+    ascent converges more slowly (at :math:`|S_i| \approx 10`, 1.4 % low after four passes,
+    within 1e-5 after 32): the design's search takes one pass (:data:`WORST_CASE_PASSES`), its
+    evaluation four (:data:`EVALUATION_PASSES`), and the gains are backed off until the
+    evaluation's value holds.  The last value is recomputed from the perturbed plant (for two
+    loops by the same closed form as the nominal), so a zero radius gives the nominal
+    :math:`|S_i|` bit for bit.
 
     What it assumes: the band is a frequency-by-frequency set (every element anywhere in its
     disc at each frequency, independently of the other frequencies and elements), which is more
