@@ -12,6 +12,7 @@ from fracid_ros.core.identification import identify
 from fracid_ros.core.identification import IdentificationOptions
 from fracid_ros.core.metrics import frequency_error
 from fracid_ros.core.preparation import prepare
+from fracid_ros.core.problem import OutputProblem
 from fracid_ros.core.record import Record
 import numpy as np
 import pytest
@@ -89,6 +90,29 @@ def test_gains_and_conditional_costs_are_the_least_squares_fit_on_every_path():
     alone = problem.conditional_costs(responses[2], [])
     a = weighted[2][0]
     assert alone[0] == pytest.approx(problem.wy @ problem.wy - (a @ problem.wy) ** 2 / (a @ a), rel=1e-9)
+
+
+@pytest.mark.parametrize('structure, lag_pairs', [('fo1', ()), ('fo1/fo2/fo1', ('g22',)), ('fo2', ())])
+def test_paths_evaluated_together_give_their_columns_and_derivatives_to_the_bit(structure, lag_pairs):
+    # the stacked evaluation of an output's paths (one transform per stack) is the per-path one,
+    # on a coarse grid (stacked) and the full one (path by path beyond STACKED_POINTS), with
+    # input-level steps and with a lag pair's tied delay
+    elements, record = random_plant(3, 2)
+    options = IdentificationOptions(structure='auto', lag_pairs=lag_pairs)
+    data = prepare(record, options).problems['record']
+    full = _output_problem(data, 1, structure, options, (0.2, 600.0), (0.0, 30.0))
+    stepped = OutputProblem(full.rows, full.inputs, full.h, full.paths, full.static, full.levels,
+                            np.ones(full.segments, bool), tied=full.tied)
+    rng = np.random.default_rng(4)
+    for problem in (full.coarsened(8, free_levels=False), stepped.coarsened(4), full):
+        for starts in (1, 5):
+            x = rng.uniform(problem.lower(), problem.upper(), (starts, problem.size))
+            parts = problem.split(problem.feasible(x))
+            together = problem.paths_columns_and_derivatives(parts)
+            for j, part in enumerate(parts):
+                y, dy = problem.columns_and_derivatives(j, part)
+                assert np.array_equal(together[j][0], y, equal_nan=True)
+                assert np.array_equal(together[j][1], dy, equal_nan=True)
 
 
 def test_the_nine_elements_of_a_three_by_three_column_come_from_one_relay_run():

@@ -506,6 +506,63 @@ class OutputProblem:
         self.evaluations += p
         return y, dy
 
+    def paths_columns_and_derivatives(self, parts) -> list:
+        r"""
+        :meth:`columns_and_derivatives` of every path at once: a list of ``(y, dy)``, one per path,
+        for the paths' parameters ``parts`` (:meth:`split`, each (p, k_j)).
+
+        The paths of one structure (and one delay, free or the same fixed one) share each call:
+        their batches are stacked, so the recursion :math:`D^{-1}`
+        (:func:`~fracid_ros.core.haar.series_inverse`, some 50 transforms of a few points each)
+        and every transform run once for all of them instead of once per path.  With the few
+        starts of the global phase on its coarse grid a call's cost is mostly its fixed part
+        (measured, 3 paths, 8 starts, 225 blocks: 3.8 ms stacked against 6.2 ms path by path; 1
+        start: 2.2 against 4.6 ms).  Stacks are limited to :data:`STACKED_POINTS` transform
+        points: beyond that the arrays leave the cache and stacking is slower (8 starts on 1800
+        blocks: 39 against 38 ms).  Every row is transformed on its own, so the columns and
+        derivatives are the per-path ones to the bit.
+        """
+        out = [None] * len(self.paths)
+        groups: dict = {}
+        for j, path in enumerate(self.paths):
+            groups.setdefault((path.structure, path.fixed_delay), []).append(j)
+        mf = self.m_fine
+        nfft = convolution_size(mf)
+        p = parts[0].shape[0]
+        per_call = max(1, STACKED_POINTS // (nfft * max(1, p)))
+        for members in (m[k:k + per_call] for m in groups.values() for k in range(0, len(m), per_call)):
+            if len(members) == 1:
+                out[members[0]] = self.columns_and_derivatives(members[0], parts[members[0]])
+                continue
+            path = self.paths[members[0]]
+            count = len(members)
+            theta = np.concatenate([parts[j] for j in members])                     # (count p, k)
+            # as columns_and_derivatives, on the stacked rows
+            n, d, dn, dd = path.operator_rows(theta, mf, self.h, derivatives=True)
+            inv_d_hat = spectrum(series_inverse(d), nfft)
+            g = convolve_spectra(spectrum(n, nfft), inv_d_hat, nfft, mf)
+            bad = kernel_diverges(g) | path.unstable(theta)
+            g_hat = spectrum(g, nfft)
+            dn_dd = dn - convolve_spectra(g_hat[:, None, :], spectrum(dd, nfft), nfft, mf)
+            dg = convolve_spectra(inv_d_hat[:, None, :], spectrum(dn_dd, nfft), nfft, mf)
+            u_hat = np.stack([self._input_spectrum(j, nfft) for j in members])            # (count, S, f)
+            f = g_hat.shape[-1]
+            z = convolve_spectra(u_hat[:, None], g_hat.reshape(count, p, 1, f), nfft, mf)  # (count, p, S, mf)
+            dg_hat = spectrum(dg, nfft).reshape(count, p, -1, 1, f)
+            dz = convolve_spectra(u_hat[:, None, None], dg_hat, nfft, mf)                 # (count, p, k, S, mf)
+            for c, j in enumerate(members):
+                rows = slice(c * p, (c + 1) * p)
+                y = self._rows(z[c], j)[:, None]
+                dy = self._rows(dz[c], j, derivative=True)[:, None]
+                if len(self._step_segments):
+                    y = np.concatenate([y, self._step_rows(np.cumsum(g[rows], axis=-1))], axis=1)
+                    ds = self._step_rows(np.cumsum(dg[rows], axis=-1), derivative=True)
+                    dy = np.concatenate([dy, np.swapaxes(ds, 1, 2)], axis=1)
+                y[bad[rows]] = np.nan
+                self.evaluations += p
+                out[j] = (y, dy)
+        return out
+
     def _input_spectrum(self, j: int, nfft: int) -> np.ndarray:
         """The spectrum of path j's input in each segment, (S, nfft/2 + 1): the data's, computed once."""
         if (j, nfft) not in self._input_spectra:
@@ -795,6 +852,11 @@ class OutputProblem:
     def names(self) -> tuple:
         """The joint vector's parameter names, path by path."""
         return tuple(n for j in range(len(self.paths)) for n in self.own_names(j))
+
+
+#: transform points (stacked rows times their length) up to which paths share a call of
+#: :meth:`OutputProblem.paths_columns_and_derivatives`
+STACKED_POINTS = 24000
 
 
 def solve_batch(gram: np.ndarray, rhs: np.ndarray) -> np.ndarray:

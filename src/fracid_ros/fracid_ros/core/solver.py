@@ -58,8 +58,14 @@ def _residuals_and_jacobian(problem: OutputProblem, x: np.ndarray) -> tuple:
     :math:`\rho = P^\perp Q W y`, :math:`P^\perp = I - A A^+`, and Kaufman's Jacobian is
     :math:`\partial\rho/\partial\theta_i = -P^\perp Q W \sum_c (\partial a_c/\partial\theta_i) k_c`
     over the columns of the path that :math:`\theta_i` belongs to, built from the exact derivatives.
+
+    More than two paths are evaluated together (:meth:`OutputProblem.paths_columns_and_derivatives`,
+    the same numbers with fewer calls); two path by path, as they always were.
     """
-    evaluated = [problem.columns_and_derivatives(j, part) for j, part in enumerate(problem.split(x))]
+    if len(problem.paths) > 2:
+        evaluated = problem.paths_columns_and_derivatives(problem.split(x))
+    else:
+        evaluated = [problem.columns_and_derivatives(j, part) for j, part in enumerate(problem.split(x))]
     q = evaluated[0][0].shape[1]
     with np.errstate(over='ignore', invalid='ignore'):
         a = problem.weighted(np.concatenate([c for c, _ in evaluated], axis=1))            # (s, C, R)
