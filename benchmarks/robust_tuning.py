@@ -166,8 +166,8 @@ def trms_case(path: Path, ms_max: float, maxiter: int) -> list:
             show('TRMS', band_name, r)
         out.append({'plant': 'TRMS', 'model': str(path), 'models': {k: str(m) for k, m in models.items()},
                     'structure': doc.get('structure'), 'model_ok': (doc.get('diagnostics') or {}).get('ok'),
-                    'max_relative_band': {k: float(np.max([x for x in v['relative'] if x is not None]))
-                                          for k, v in doc['uncertainty'].items()},
+                    'max_relative_band': {k: float(np.max(bands.relative_radius(k, models[k], bands.frequencies[k])))
+                                          for k in tuning.ELEMENTS},
                     'bands': 'the identifier\'s 95 % bands' if band_name == 'identifier' else
                              'oracle: 1.1 |g_exact - g_model| per element (not available in practice)',
                     'u_operating': u_op.tolist(), 'steps': steps.to_dict(), 'rows': rows})
@@ -188,6 +188,7 @@ def plot(cases, path: Path, ms_max: float) -> None:
             ax.bar(np.arange(2) + 0.38 * j, r['ms_plant'], 0.36, label=r['design'],
                    color=('tab:gray', 'tab:blue')[j % 2])
         ax.axhline(ms_max, color='r', ls='--', lw=0.8)
+        ax.set_ylim(1.0, max(max(r['ms_plant']) for r in rows) * 1.08)
         ax.set_xticks(np.arange(2) + 0.19, ['loop 1', 'loop 2'])
         ax.set_title(f'{title}\nMs on the plant', fontsize=9)
         ax.legend(fontsize=8)
@@ -195,9 +196,14 @@ def plot(cases, path: Path, ms_max: float) -> None:
         for j, r in enumerate(rows):
             lo, hi = r['iae_interval']['total_low'], r['iae_interval']['total_high']
             pred = r['iae_predicted_total']
-            hi = pred * 3 if hi is None else hi
-            ax.errorbar([j], [pred], yerr=[[pred - lo], [hi - pred]], fmt='o', capsize=5,
-                        color=('tab:gray', 'tab:blue')[j % 2], label='predicted, band interval' if j == 0 else None)
+            color = ('tab:gray', 'tab:blue')[j % 2]
+            top = max(x['iae_measured_total'] for x in rows) * 1.5 if hi is None else hi
+            ax.errorbar([j], [pred], yerr=[[pred - lo], [top - pred]], fmt='o', capsize=5, color=color,
+                        label='predicted, band interval' if j == 0 else None)
+            if hi is None:
+                ax.plot([j], [top], '^', color=color)
+                ax.annotate(f"unbounded ({r['iae_interval']['unstable']} of {r['iae_interval']['draws']} "
+                            'drawn plants unstable)', (j, top), fontsize=7, ha='center', va='bottom')
             ax.plot([j + 0.15], [r['iae_measured_total']], 'kx', label='measured' if j == 0 else None)
         ax.set_xticks(range(len(rows)), [r['design'] for r in rows])
         ax.set_xlim(-0.5, len(rows) - 0.5)

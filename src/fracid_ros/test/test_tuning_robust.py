@@ -83,7 +83,8 @@ def _refined_brute_force(g, c, radius, loop, points=12):
         def neg(theta, k=k):
             d = radius[:, :, k] * np.exp(1j * np.asarray(theta)).reshape(2, 2)
             return -float(_sensitivities((g[:, :, k] + d)[:, :, None], c[0, :, k], c[1, :, k])[loop][0])
-        res = optimize.minimize(neg, start, method='Nelder-Mead', options={'xatol': 1e-9, 'fatol': 1e-12})
+        with np.errstate(invalid='ignore'):     # a simplex on a singular plant compares inf with inf
+            res = optimize.minimize(neg, start, method='Nelder-Mead', options={'xatol': 1e-9, 'fatol': 1e-12})
         best.append(max(-res.fun, float(np.max(s))))
     return np.array(best)
 

@@ -239,7 +239,8 @@ def _reasons(rob: Robustness, perf: Performance, options: DesignOptions, steps: 
             out.append(f'loop {i + 1}: Ms = {rob.ms[i]:.3f} > {limits[i]:.4g}')
         if options.robust and worst is not None and not worst.ms[i] <= limits[i]:
             out.append(f'loop {i + 1}: worst-case Ms over the uncertainty band = {worst.ms[i]:.3f} > {limits[i]:.4g}'
-                       + (f' ({worst.reason})' if not math.isfinite(worst.ms[i]) and worst.reason else ''))
+                       + ('' if math.isfinite(worst.ms[i]) else
+                          f' (a plant in the band reaches the stability boundary from {worst.w_peak[i]:.4g} rad/s)'))
         if perf.overshoot[i] > options.overshoot_max:
             out.append(f'loop {i + 1}: overshoot {perf.overshoot[i]:.1f} % > {options.overshoot_max:g} %')
         lim = options.saturation_limit(steps)

@@ -869,6 +869,7 @@ def worst_case(models, loops: LoopSettings, bands: UncertaintyBands, data: Frequ
         nominal = robustness(models, loops, data)
     radius = bands.loop_radius(models, loops.pairing, data)
     reason = unbounded_band(radius, data.w, loops.pairing) or ''
+    unbounded = bool(reason)
     c = np.stack([pid_frequency_response(p, data.w, h)[None] for p in loops.pids])
     s = worst_case_sensitivities(data.g, c, radius, passes)
     ms, wp = [], []
@@ -878,9 +879,10 @@ def worst_case(models, loops: LoopSettings, bands: UncertaintyBands, data: Frequ
             k = np.flatnonzero(~np.isfinite(curve))
             ms.append(math.inf)
             wp.append(float(data.w[k[0]]))
-            if not reason:
-                reason = (f'loop {i + 1}: a plant in the band puts the loop on the stability boundary at '
-                          f'{data.w[k[0]]:.4g} .. {data.w[k[-1]]:.4g} rad/s (the worst-case |S| is unbounded)')
+            if not unbounded:
+                reason += ('; ' if reason else '') + (
+                    f'loop {i + 1}: a plant in the band puts the loop on the stability boundary at '
+                    f'{data.w[k[0]]:.4g} .. {data.w[k[-1]]:.4g} rad/s (the worst-case |S| is unbounded)')
             continue
 
         def neg(logw, i=i):
