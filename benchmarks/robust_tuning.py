@@ -202,8 +202,8 @@ def plot(cases, path: Path, ms_max: float) -> None:
                         label='predicted, band interval' if j == 0 else None)
             if hi is None:
                 ax.plot([j], [top], '^', color=color)
-                ax.annotate(f"unbounded ({r['iae_interval']['unstable']} of {r['iae_interval']['draws']} "
-                            'drawn plants unstable)', (j, top), fontsize=7, ha='center', va='bottom')
+                ax.annotate(f"unbounded:\n{r['iae_interval']['unstable']}/{r['iae_interval']['draws']} unstable",
+                            (j + 0.05, top), fontsize=7, ha='left', va='top')
             ax.plot([j + 0.15], [r['iae_measured_total']], 'kx', label='measured' if j == 0 else None)
         ax.set_xticks(range(len(rows)), [r['design'] for r in rows])
         ax.set_xlim(-0.5, len(rows) - 0.5)
