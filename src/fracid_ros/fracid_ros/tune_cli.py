@@ -262,11 +262,12 @@ def report(result: tuning.TuningResult, source: str, loops: tuning.LoopSettings)
 
 
 def plot(result: tuning.TuningResult, loops: tuning.LoopSettings, path: Path, title: str = '',
-         models: dict | None = None, ms_max: float | None = None) -> None:
+         models: dict | None = None, ms_max: float | None = None,
+         bands: tuning.UncertaintyBands | None = None) -> None:
     """
     The predicted step responses (outputs and inputs of the n loops, a column each) of the old,
     BLT and new gains; with ``models``, each loop's |S(jw)| (the others closed) below them,
-    ``ms_max`` marked.
+    ``ms_max`` marked; with ``bands`` too, the new gains' worst-case |S(jw)| over the bands.
     """
     import matplotlib
     matplotlib.use('Agg')
@@ -315,6 +316,15 @@ def plot(result: tuning.TuningResult, loops: tuning.LoopSettings, path: Path, ti
             for i in range(n):
                 axes[2, i].loglog(w, sens[i], style, color=color, lw=1.2,
                                   label=f'{label}: Ms {ev.robustness.ms[i]:.2f}')
+        if bands is not None and result.new.worst_case is not None:
+            from fracid_ros.core.robustness import EVALUATION_PASSES
+            data = tuning.FrequencyData.build(models, loops.pairing, loops.sample_time)
+            c = np.stack([tuning.pid_frequency_response(p, data.w, loops.sample_time)[None] for p in result.new.pids])
+            worst = tuning.worst_case_sensitivities(data.g, c, bands.loop_radius(models, loops.pairing, data),
+                                                    EVALUATION_PASSES)
+            for i in range(n):
+                axes[2, i].loglog(data.w, worst[i, 0], ':', color='tab:blue', lw=1.2,
+                                  label=f'new, worst case over the band: Ms {result.new.worst_case.ms[i]:.2f}')
         limits = None if ms_max is None else np.broadcast_to(np.asarray(ms_max, dtype=float), (n,))
         for i in range(n):
             ax = axes[2, i]
@@ -367,7 +377,7 @@ def tune(args) -> int:
         args.json.write_text(json.dumps(out, indent=2) + '\n')
     if args.figure:
         plot(result, loops, args.figure, f'{args.model.name}: predicted steps ({source})', models=models,
-             ms_max=args.ms_max)
+             ms_max=args.ms_max, bands=bands)
     return 0 if result.ok else 1
 
 

@@ -264,9 +264,10 @@ def test_fracid_tune_robust_reads_the_model_json_uncertainty_and_reports_the_int
     doc['uncertainty'] = {name: {'frequencies': w, 'radius': list(0.05 * np.abs(m.frequency_response(np.array(w)))),
                                  'relative': [0.05] * 4, 'w_c': 1.0} for name, m in models.items()}
     path.write_text(json.dumps(doc))
-    out = tmp_path / 'tune.json'
+    out, png = tmp_path / 'tune.json', tmp_path / 'tune.png'
     assert _run([str(path), '--preset', 'g1', '--robust', '--maxiter', '3', '--band-draws', '4',
-                 '--json', str(out)]) == 0
+                 '--json', str(out), '--figure', str(png)]) == 0
+    assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
     printed = capsys.readouterr().out
     assert 'Ms wc' in printed and 'over 4 plants in the uncertainty band' in printed
     data = json.loads(out.read_text())
