@@ -42,6 +42,9 @@
       probe_step:
         time: 0.0
         size: 0.0
+      experiment_step:
+        time: 0.0
+        size: 0.0
       relay:
         height: 0.3
         hysteresis: 0.0
@@ -67,6 +70,9 @@
       setpoint_before_step: 0.0
       step_delay: 100.0
       probe_step:
+        time: 0.0
+        size: 0.0
+      experiment_step:
         time: 0.0
         size: 0.0
       relay:

@@ -35,6 +35,9 @@
       probe_step:
         time: 0.0
         size: 0.0
+      experiment_step:
+        time: 0.0
+        size: 0.0
       relay:
         height: 0.1
         hysteresis: 0.0
@@ -60,6 +63,9 @@
       setpoint_before_step: 0.0
       step_delay: 55.0
       probe_step:
+        time: 0.0
+        size: 0.0
+      experiment_step:
         time: 0.0
         size: 0.0
       relay:

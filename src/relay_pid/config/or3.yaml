@@ -32,6 +32,9 @@
       probe_step:
         time: 0.0
         size: 0.0
+      experiment_step:
+        time: 0.0
+        size: 0.0
       relay:
         height: 0.3
         hysteresis: 0.0
@@ -59,6 +62,9 @@
       probe_step:
         time: 0.0
         size: 0.0
+      experiment_step:
+        time: 0.0
+        size: 0.0
       relay:
         height: 0.15
         hysteresis: 0.0
@@ -84,6 +90,9 @@
       setpoint_before_step: 0.0
       step_delay: 0.0
       probe_step:
+        time: 0.0
+        size: 0.0
+      experiment_step:
         time: 0.0
         size: 0.0
       relay:

@@ -85,6 +85,9 @@
       probe_step:
         time: 60.0
         size: 0.05
+      experiment_step:
+        time: 0.0
+        size: 0.0
       relay:
         height: 0.02
         hysteresis: 0.0
@@ -112,6 +115,9 @@
       probe_step:
         time: 95.0
         size: 0.1
+      experiment_step:
+        time: 0.0
+        size: 0.0
       relay:
         height: 0.04
         hysteresis: 0.0

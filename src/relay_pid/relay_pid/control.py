@@ -806,6 +806,14 @@ class DecentralisedRelayPid:
         before the first phase's start, and again after :meth:`stop_experiment`, the relays'
         own settings.  Phases at other heights, hystereses and dead times put other frequencies
         into one record (see :class:`Relay`); a relay keeps its state across a phase change.
+    experiment_steps : sequence of n (float, float), default none
+        Setpoint steps that belong to each experiment, by loop: ``(time, size)`` adds ``size``
+        to the setpoint of the output loop i measures from ``time`` seconds after
+        :meth:`start_experiment` until the experiment ends (:meth:`stop_experiment`).  With the
+        relays' switch-in delays (``relay_delays``) after them, every experiment's record holds
+        its own steps and the steady levels after them, which pin the static gains at the
+        operating point however many experiments ran before (a profile's timed probe steps come
+        once).  ``size`` 0: no step.
 
     Notes
     -----
@@ -833,7 +841,8 @@ class DecentralisedRelayPid:
                  pairing: Sequence[Sequence[int]] | None = None,
                  relay_delays: Sequence[float] | None = None, history: int = 20000,
                  max_abs_output: Sequence[float] | None = None,
-                 relay_phases: Sequence[RelayPhase] = ()):
+                 relay_phases: Sequence[RelayPhase] = (),
+                 experiment_steps: Sequence[Sequence[float]] | None = None):
         name = type(self).__name__
         pids = tuple(pids)
         relays = tuple(relays)
@@ -876,6 +885,7 @@ class DecentralisedRelayPid:
         self._phase = 0                     # the running phase (0: the relays' own settings)
         self._own_settings: tuple | None = None
         self.relay_phases = relay_phases
+        self.experiment_steps = ((0.0, 0.0),) * n if experiment_steps is None else experiment_steps
 
     # ------------------------------------------------------------------ #
     @property
@@ -940,6 +950,31 @@ class DecentralisedRelayPid:
                                  f'phase start {last!r} (starts in s after t0, increasing)')
             last = phase.start
         self._phases = phases
+
+    @property
+    def experiment_steps(self) -> tuple[tuple[float, float], ...]:
+        """``(time after start_experiment [s], size)`` of each loop's experiment step (settable while
+        no experiment runs)."""
+        return self._experiment_steps
+
+    @experiment_steps.setter
+    def experiment_steps(self, value: Sequence[Sequence[float]]) -> None:
+        if self._armed_at is not None:
+            raise RuntimeError('experiment_steps cannot change while an experiment runs')
+        try:
+            steps = tuple((float(time), float(size)) for time, size in value)
+        except (TypeError, ValueError):
+            raise ValueError(f'experiment_steps must be {_how_many(self._n, "(time, size) pair")} (by loop), '
+                             f'got {value!r}') from None
+        if len(steps) != self._n:
+            raise ValueError(f'experiment_steps needs {_how_many(self._n, "(time, size) pair")} (by loop), '
+                             f'got {value!r}')
+        for i, (time, size) in enumerate(steps):
+            _finite(f'experiment_steps[{i}] time', time)
+            _finite(f'experiment_steps[{i}] size', size)
+            if time < 0.0:
+                raise ValueError(f'experiment_steps[{i}] time must be >= 0 s after the start, got {time!r}')
+        self._experiment_steps = steps
 
     @property
     def relay_phase(self) -> int:
@@ -1020,7 +1055,7 @@ class DecentralisedRelayPid:
             self._sp = sp
 
     def setpoint(self, t: float) -> np.ndarray:
-        """Setpoints of ``(y[0], ..., y[n-1])`` at time ``t``."""
+        """Setpoints of ``(y[0], ..., y[n-1])`` at time ``t`` (a running experiment's steps in)."""
         if callable(self._sp):
             r = np.asarray(self._sp(t), dtype=float).reshape(-1)
         else:
@@ -1028,6 +1063,11 @@ class DecentralisedRelayPid:
         if r.shape != (self._n,) or not np.all(np.isfinite(r)):
             raise ValueError(f'setpoint at t={t!r} must be {_how_many(self._n, "finite value")}, '
                              f'got {r!r}')
+        if self._armed_at is not None:
+            tol = 1e-6 * self.dt
+            for (m, _), (time, size) in zip(self._pairing, self._experiment_steps):
+                if size and t >= self._armed_at + time - tol:
+                    r[m] += size
         return r
 
     # ------------------------------------------------------------------ #
@@ -1275,6 +1315,8 @@ class TitoRelayPid(DecentralisedRelayPid):
         :class:`DecentralisedRelayPid`).
     relay_phases : sequence of RelayPhase, default none
         Later relay phases of an experiment (see :class:`DecentralisedRelayPid`).
+    experiment_steps : ((float, float), (float, float)), optional
+        Each loop's setpoint step of every experiment (see :class:`DecentralisedRelayPid`).
     """
 
     REQUIRED_LOOPS = 2
@@ -1284,9 +1326,10 @@ class TitoRelayPid(DecentralisedRelayPid):
                  pairing: Sequence[Sequence[int]] = ((0, 0), (1, 1)),
                  relay_delays: Sequence[float] = (0.0, 0.0), history: int = 20000,
                  max_abs_output: Sequence[float] = (math.inf, math.inf),
-                 relay_phases: Sequence[RelayPhase] = ()):
+                 relay_phases: Sequence[RelayPhase] = (),
+                 experiment_steps: Sequence[Sequence[float]] | None = None):
         super().__init__(pids, relays, setpoints, pairing, relay_delays, history, max_abs_output,
-                         relay_phases)
+                         relay_phases, experiment_steps)
 
 
 def relay_pid_controller(pids: Sequence[PidController], relays: Sequence[Relay],
@@ -1294,7 +1337,7 @@ def relay_pid_controller(pids: Sequence[PidController], relays: Sequence[Relay],
     """The controller of ``len(pids)`` loops: a :class:`TitoRelayPid` for two, else the n-loop one.
 
     ``kwargs`` go to the constructor (setpoints, pairing, relay_delays, history, max_abs_output,
-    relay_phases).
+    relay_phases, experiment_steps).
     """
     pids = tuple(pids)
     cls = TitoRelayPid if len(pids) == TitoRelayPid.REQUIRED_LOOPS else DecentralisedRelayPid

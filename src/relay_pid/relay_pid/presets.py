@@ -275,7 +275,8 @@ def make_controller(preset: str | dict[str, Any]) -> DecentralisedRelayPid:
                             dead_time=rel.get('dead_time', (0.0,) * len(preset['gains']))[i]))
     return relay_pid_controller(pids, relays, setpoints=make_setpoint(preset),
                                 pairing=preset['pairing'], relay_delays=rel['delay'],
-                                relay_phases=relay_phases(preset))
+                                relay_phases=relay_phases(preset),
+                                experiment_steps=preset.get('experiment_steps'))
 
 
 def relay_phases(preset: dict[str, Any]) -> tuple[RelayPhase, ...]:

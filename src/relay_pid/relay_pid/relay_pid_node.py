@@ -173,6 +173,12 @@ def _loop_parameters(loop, kp, relay_height, relay_sign, safe_band):
         f'{loop}.probe_step.size': _p(_DOUBLE, 0.0, f'size of that probe step of loop {n} (0: '
                                       'none): excites the static gains at the operating point',
                                       -1e6, 1e6),
+        f'{loop}.experiment_step.time': _p(_DOUBLE, 0.0, f'time of loop {n}\'s setpoint step of each '
+                                           'experiment, s after start_experiment (the relays join after '
+                                           'relay.delay)', 0.0, 1e6),
+        f'{loop}.experiment_step.size': _p(_DOUBLE, 0.0, f'size of that step of loop {n} (0: none); it '
+                                           'ends with the experiment, so every experiment\'s record holds '
+                                           'its own steps', -1e6, 1e6),
         f'{loop}.relay.height': _p(_DOUBLE, relay_height, f'relay height d > 0 of loop {n} '
                                    '(not while an experiment runs); with finite input limits '
                                    'below half their span (u_max - u_min) / 2', 0.0,
@@ -534,7 +540,8 @@ def _check_other(values):
         size = values[f'{loop}.probe_step.size']
         for name, r in ((f'{loop}.setpoint', after),
                         (f'{loop}.setpoint_before_step', values[f'{loop}.setpoint_before_step']),
-                        (f'{loop}.setpoint + probe_step.size', after + size)):
+                        (f'{loop}.setpoint + probe_step.size', after + size),
+                        (f'{loop}.setpoint + experiment_step.size', after + values[f'{loop}.experiment_step.size'])):
             if not abs(r) <= bound:
                 raise ValueError(f'{name} = {r!r} is beyond the plausible bound +-{bound!r} of '
                                  f'the output (max_abs_output): no reading could reach it')
@@ -579,7 +586,14 @@ def controller_from_parameters(values):
     return relay_pid_controller(pids, relays, setpoints=_setpoints(v, pairing), pairing=pairing,
                                 relay_delays=[v[f'{loop}.relay.delay'] for loop in loops],
                                 history=history, max_abs_output=max_abs_outputs(v),
-                                relay_phases=relay_phases_from_parameters(v))
+                                relay_phases=relay_phases_from_parameters(v),
+                                experiment_steps=experiment_steps(v))
+
+
+def experiment_steps(values):
+    """``(time, size)`` of each loop's experiment step, from ``loopN.experiment_step.*``."""
+    return tuple((values[f'{loop}.experiment_step.time'], values[f'{loop}.experiment_step.size'])
+                 for loop in loop_names(_loops_of(values)))
 
 
 def _time(t):
@@ -1024,11 +1038,12 @@ class RelayPidNode(Node):
             names = {p.name for p in params}
             running = self._controller.experiment_running or self._start_pending
             try:
-                relay_names = [n for n in names if ('.relay.' in n or n.startswith('relay_phase'))
+                relay_names = [n for n in names if ('.relay.' in n or n.startswith('relay_phase')
+                                                    or '.experiment_step.' in n)
                                and values[n] != self._values.get(n)]
                 if running and relay_names:
-                    raise ValueError(f"{', '.join(sorted(relay_names))}: relay settings cannot "
-                                     'change while an experiment is running (stop it first)')
+                    raise ValueError(f"{', '.join(sorted(relay_names))}: relay and experiment settings "
+                                     'cannot change while an experiment is running (stop it first)')
                 _check_other(values)
                 for loop in self._loops:
                     _gains(values, loop)
@@ -1056,6 +1071,8 @@ class RelayPidNode(Node):
                     relay = c.relays[i]
                     relay.configure(new.settings)
                     relay.sign = new.sign
+            if any('.experiment_step.' in n for n in names):
+                c.experiment_steps = experiment_steps(self._values)
             if any('.relay.phase' in n or n.startswith('relay_phase') for n in names):
                 c.relay_phases = relay_phases_from_parameters(self._values)
             if any(n.endswith('.relay.delay') for n in names):

@@ -195,3 +195,67 @@ def test_the_node_declares_the_phases_refuses_changes_while_running_and_reports_
         node.destroy_node()
     with pytest.raises(InvalidParameterValueException):
         RelayPidNode(context=ros_context, parameter_overrides=[Parameter('relay_phases', value=9)])
+
+
+def test_each_experiment_carries_its_own_setpoint_steps_and_they_end_with_it():
+    c = relay_loops([Relay(0.1), Relay(0.1)])
+    c.experiment_steps = ((0.0, 0.2), (1.0, -0.5))
+    c.set_setpoints((1.0, 2.0))
+    assert c.setpoint(5.0).tolist() == [1.0, 2.0]
+    for start in (10.0, 30.0):                     # two experiments, the same steps in each
+        c.start_experiment(start)
+        assert c.setpoint(start - H).tolist() == [1.0, 2.0]
+        assert c.setpoint(start).tolist() == [1.2, 2.0]
+        assert c.setpoint(start + 1.0).tolist() == pytest.approx([1.2, 1.5])
+        c.stop_experiment()
+        assert c.setpoint(start + 1.0).tolist() == [1.0, 2.0]
+    with pytest.raises(ValueError, match='time must be >= 0'):
+        c.experiment_steps = ((-1.0, 0.1), (0.0, 0.0))
+    with pytest.raises(ValueError, match='needs two'):
+        c.experiment_steps = ((0.0, 0.1),)
+    c.start_experiment(50.0)
+    with pytest.raises(RuntimeError, match='cannot change while an experiment runs'):
+        c.experiment_steps = ((0.0, 0.0), (0.0, 0.0))
+
+
+def test_a_second_experiment_on_the_plant_holds_the_same_steps_and_static_gains():
+    # P loops on the decoupled FOPDT plant: steps at the start, relays 20 s later, twice in one run
+    pids = [PidController(PidGains(0.5), H), PidController(PidGains(0.5), H)]
+    c = TitoRelayPid(pids, [Relay(0.05), Relay(0.08)], (0.0, 0.0), relay_delays=(20.0, 20.0),
+                     experiment_steps=((0.0, 0.2), (8.0, 0.1)))
+    plant = decoupled_plant()
+    rows, y = [], plant.output()
+    for k in range(int(round(90.0 / H))):
+        t = plant.time
+        if abs(t - 5.0) < H / 2 or abs(t - 50.0) < H / 2:
+            c.start_experiment(t)
+        if abs(t - 40.0) < H / 2 or abs(t - 85.0) < H / 2:
+            c.stop_experiment()
+        u, _ = c.update(t, y)
+        rows.append((t, *u, *y, *c.setpoint(t)))
+        y = plant.step(u)
+    t, u1, u2, y1, y2, r1, r2 = np.array(rows).T
+    for start in (5.0, 50.0):
+        # loop 1 before its relay: its step settled to K kp / (1 + K kp) of 0.2 (a P loop's offset)
+        before = (t > start + 15.0) & (t < start + 20.0)
+        assert y1[before].mean() == pytest.approx(0.2 * K1 * 0.5 / (1 + K1 * 0.5), rel=1e-3)
+        assert r2[(t > start + 8.0) & (t < start + 35.0)] == pytest.approx(0.1)
+        assert r1[(t > start - 1.0) & (t < start)] == pytest.approx(0.0)
+    assert c.setpoint(89.0).tolist() == [0.0, 0.0]
+
+
+def test_the_experiment_step_parameters(ros_context):
+    values = {**default_parameters(2), 'loop1.experiment_step.size': 0.05, 'loop2.experiment_step.time': 35.0,
+              'loop2.experiment_step.size': 0.1}
+    assert controller_from_parameters(values).experiment_steps == ((0.0, 0.05), (35.0, 0.1))
+    with pytest.raises(ValueError, match=r'loop1.setpoint \+ experiment_step.size = 40.0 is beyond'):
+        controller_from_parameters({**values, 'loop1.experiment_step.size': 39.0})
+    node = RelayPidNode(context=ros_context, parameter_overrides=[Parameter('settle.check', value=False)])
+    try:
+        assert node.set_parameters([Parameter('loop2.experiment_step.size', value=0.1)])[0].successful
+        assert node.controller.experiment_steps[1] == (0.0, 0.1)
+        node.controller.start_experiment(0.0)
+        result = node.set_parameters([Parameter('loop2.experiment_step.time', value=3.0)])[0]
+        assert not result.successful and 'experiment settings cannot change' in result.reason
+    finally:
+        node.destroy_node()
