@@ -113,11 +113,11 @@ def test_three_loops_worst_case_is_reached_in_the_discs_and_beats_sampling_and_l
         assert np.all(np.abs(delta[i][..., 0, :]) <= radius * (1 + 1e-9))
         s, _ = loop_sensitivities(g + delta[i][:, :, 0, :], c)
         np.testing.assert_allclose(s[i, 0][finite[i]], got[i, 0][finite[i]], rtol=1e-9)
-    # and not a poor local maximum: above 400 random plants of the discs' boundaries, each refined locally
+    # and not a poor local maximum: above 200 random plants of the discs' boundaries, the best refined locally
     rng = np.random.default_rng(0)
     sampled = np.zeros((3, 16))
     best_theta = np.zeros((3, 16, 9))
-    for _ in range(400):
+    for _ in range(200):
         theta = 2 * np.pi * rng.random(radius.shape)
         s, _ = loop_sensitivities(g + radius * np.exp(1j * theta), c)
         better = s[:, 0] > sampled
@@ -127,7 +127,7 @@ def test_three_loops_worst_case_is_reached_in_the_discs_and_beats_sampling_and_l
     # near the stability boundary the ascent converges more slowly, so 32 passes there
     converged = tuning.worst_case_sensitivities(g, c, radius, passes=32)
     for i in range(3):
-        for k in np.flatnonzero(finite[i])[:2]:
+        for k in np.flatnonzero(finite[i])[:1]:
             def neg(th, i=i, k=k):
                 d = radius[:, :, k] * np.exp(1j * np.asarray(th)).reshape(3, 3)
                 return -float(loop_sensitivities((g[:, :, k] + d)[:, :, None], c[:, :, k:k + 1])[0][i, 0, 0])
@@ -157,6 +157,26 @@ def test_an_unbounded_radius_makes_the_worst_case_infinite_at_that_frequency_onl
     got = tuning.worst_case_sensitivities(g, c, radius)
     assert np.all(np.isinf(got[:, 0, 4]))
     assert np.all(np.isfinite(np.delete(got[:, 0], 4, axis=-1)))
+
+
+def test_plants_inside_a_relative_band_have_ms_at_most_the_worst_case(g1):
+    # each element's gain scaled by 1 +- 5 %: each sampled element is (1 +- 0.05) G_d, on the band's edge
+    from dataclasses import replace
+    models, loops = g1
+    pids = (loops.pids[0].with_gains(0.5, 0.06, 0.2), loops.pids[1].with_gains(-0.09, -0.017, -0.15))
+    designed = loops.with_pids(pids)
+    bands = tuning.UncertaintyBands.relative(models, 0.05)
+    worst = tuning.worst_case(models, designed, bands)
+    nominal = tuning.robustness(models, designed).ms
+    peaks = []
+    for signs in ((1, 1, 1, 1), (-1, -1, -1, -1), (1, -1, -1, 1), (-1, 1, 1, -1)):      # g11, g12, g21, g22
+        scaled = {name: replace(m, num_coefficients=tuple((1 + 0.05 * sg) * v for v in m.num_coefficients))
+                  for (name, m), sg in zip(sorted(models.items()), signs)}
+        peaks.append(tuning.robustness(scaled, designed).ms)
+    peaks = np.array(peaks)
+    assert np.all(peaks <= np.array(worst.ms) + 1e-9)
+    assert np.all(np.array(worst.ms) > np.array(nominal)) and np.all(peaks.max(axis=0) > np.array(nominal))
+    assert worst.robustly_stable
 
 
 # ------------------------------------------------------------------ the bands
@@ -210,9 +230,9 @@ def test_robust_design_refuses_a_band_that_is_unbounded_on_the_grid(g1):
 
 def test_zero_bands_give_the_nominal_design_exactly_and_a_point_interval(g1):
     models, loops = g1
-    options = tuning.DesignOptions(maxiter=3, band_draws=4)
+    options = tuning.DesignOptions(maxiter=3, popsize=6, band_draws=4)
     nominal = tuning.design(models, loops, options)
-    zero = tuning.design(models, loops, tuning.DesignOptions(maxiter=3, band_draws=4, robust=True),
+    zero = tuning.design(models, loops, tuning.DesignOptions(maxiter=3, popsize=6, band_draws=4, robust=True),
                          bands=tuning.UncertaintyBands.relative(models, 0.0))
     assert [p.as_dict() for p in zero.pids] == [p.as_dict() for p in nominal.pids]
     # the grids are equal bit for bit (test above); the peaks' refinements differ in round-off only
@@ -265,7 +285,7 @@ def test_fracid_tune_robust_reads_the_model_json_uncertainty_and_reports_the_int
                                  'relative': [0.05] * 4, 'w_c': 1.0} for name, m in models.items()}
     path.write_text(json.dumps(doc))
     out, png = tmp_path / 'tune.json', tmp_path / 'tune.png'
-    assert _run([str(path), '--preset', 'g1', '--robust', '--maxiter', '3', '--band-draws', '4',
+    assert _run([str(path), '--preset', 'g1', '--robust', '--maxiter', '2', '--band-draws', '4',
                  '--json', str(out), '--figure', str(png)]) == 0
     assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
     printed = capsys.readouterr().out

@@ -760,7 +760,7 @@ def worst_case_sensitivities(g: np.ndarray, c: np.ndarray, radius: np.ndarray,
     plant in the discs (``perturbations`` returns it), so it is a lower bound of the true
     maximum; the tests hold it within 1e-3 of a dense sampling of the four discs' boundaries,
     refined by a local search, for two loops, and within 1e-4 of a local search from the best of
-    400 random plants for three loops where :math:`|S_i| < 3`.  Near the stability boundary the
+    200 random plants for three loops where :math:`|S_i| < 3`.  Near the stability boundary the
     ascent converges more slowly (at :math:`|S_i| \approx 10`, 1.4 % low after four passes,
     within 1e-5 after 32): the design's search takes one pass (:data:`WORST_CASE_PASSES`), its
     evaluation four (:data:`EVALUATION_PASSES`), and the gains are backed off until the
