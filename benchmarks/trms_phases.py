@@ -1,8 +1,8 @@
 """
 TRMS: relay phases in one run, the frequencies each phase puts into the record, and the model's |g|.
 
-1. The shipped TRMS experiment (relay_pid preset 'TRMS': settle at the operating point, probe
-   steps, relays in at t0 = 130 s) on the nonlinear simulator, without ROS, with the relay phases
+1. The shipped TRMS experiment (relay_pid preset 'TRMS': settle at the operating point, the
+   experiment's probe steps, relays in 70 s after its start, t0 = 130 s) on the nonlinear simulator, without ROS, with the relay phases
    given (``--phases``): each phase from its start (s after t0) runs loop i's relay with its
    height and a dead time in series (:class:`relay_pid.control.Relay`), which moves the loop's
    oscillation to where :math:`\\arg P_{ii}(j\\omega) - \\omega\\theta = -\\pi` (P the loop as the relay
@@ -43,6 +43,8 @@ from relay_pid.control import RelaySettings  # noqa: E402
 from relay_pid.experiment import run_relay_experiment  # noqa: E402
 from relay_pid.presets import get_preset  # noqa: E402
 from relay_pid.presets import make_controller  # noqa: E402
+from relay_pid.presets import relays_in  # noqa: E402
+from relay_pid.presets import static_steps  # noqa: E402
 from relay_pid.relay_analysis import oscillation_metrics  # noqa: E402
 from trms_robustness import linearised_response  # noqa: E402
 from trms_sim.plants import make_plant  # noqa: E402
@@ -70,8 +72,7 @@ def run(phases: list, window: float):
     controller = make_controller(preset)
     controller.relay_phases = phases
     plant = make_plant('trms', preset['sample_time'])
-    t0 = preset['t0']
-    rec = run_relay_experiment(plant, controller, t0 + window, t0)
+    rec = run_relay_experiment(plant, controller, relays_in(preset) + window, preset['t0'])
     return rec, preset
 
 
@@ -175,8 +176,7 @@ def main():
         print(f"u{i + 1} over the window: power within 15 % of the pitch mode {100 * share['pitch mode']:.1f} %, "
               f"of the yaw mode {100 * share['yaw mode']:.1f} %")
     if not args.no_fit:
-        sp = preset['setpoint']
-        start = min(t for t, s in zip(sp['probe_time'], sp['probe_size']) if s) - 3.0
+        start = min(static_steps(preset)) - 3.0
         arr = rec.as_array()
         record = Record.from_dataset_array(arr[:, arr[0] >= start - 1e-9])
         began = time.process_time()

@@ -1,8 +1,8 @@
 """
 TRMS: identify from the shipped relay experiment, then verify on fresh closed-loop runs (Table 3).
 
-1. The shipped TRMS experiment (relay_pid preset 'TRMS': settle at the operating point, probe
-   steps, relays 0.02/0.04 V at t0 = 105 s) on the nonlinear simulator, without ROS; the record
+1. The shipped TRMS experiment (relay_pid preset 'TRMS': settle at the operating point, the
+   experiment's probe steps, relays 0.02/0.04 V 70 s after its start, t0 = 130 s) on the nonlinear simulator, without ROS; the record
    from 3 s before the first probe step (what the recorder keeps with the demo's pre-window) is
    identified with the core's defaults.
 2. Verification runs of the same loops, relays out, from the rest: the same swing to the
@@ -34,6 +34,7 @@ from relay_pid.control import TitoRelayPid
 from relay_pid.experiment import run_relay_experiment
 from relay_pid.presets import get_preset
 from relay_pid.presets import make_controller
+from relay_pid.presets import static_steps
 from scipy.signal import cont2discrete
 from trms_sim.plants import make_plant
 
@@ -46,8 +47,7 @@ SETTLED = 60.0          # s: the loops hold the operating point (within 1e-5 rad
 
 def shipped_record():
     preset = get_preset('TRMS')
-    sp = preset['setpoint']
-    start = min(t for t, s in zip(sp['probe_time'], sp['probe_size']) if s) - 3.0
+    start = min(static_steps(preset)) - 3.0
     plant = make_plant('trms', preset['sample_time'])
     rec = run_relay_experiment(plant, make_controller(preset), preset['duration'], preset['t0'])
     arr = rec.as_array()

@@ -117,6 +117,15 @@ def autotune_once(probe, pid, tuner, call, wait, trms, expect_failure=False):
 def run_autotune(ros_context, namespace, spin, wait, call, tmp_path, plant='g1', structure='fo1',
                  identifier_params=None, expect_failure=False, **tuner_params):
     """Run the five nodes, call autotune once; return relay_pid's gains and setpoints after, result, probe, wall s."""
+    runs, probe = run_autotunes(ros_context, namespace, spin, wait, call, tmp_path, 1, plant, structure,
+                                identifier_params, expect_failure, **tuner_params)
+    gains, setpoints, result, wall = runs[0]
+    return gains, setpoints, result, probe, wall
+
+
+def run_autotunes(ros_context, namespace, spin, wait, call, tmp_path, count, plant='g1', structure='fo1',
+                  identifier_params=None, expect_failure=False, **tuner_params):
+    """Run the five nodes, call autotune ``count`` times in a row: [(gains, setpoints, result, wall s)], probe."""
     ros = ['--ros-args', '--params-file']
     trms = plant == 'trms'
     pid = RelayPidNode(context=ros_context, namespace=namespace,
@@ -135,11 +144,12 @@ def run_autotune(ros_context, namespace, spin, wait, call, tmp_path, plant='g1',
     sim = TrmsSimNode(context=ros_context, namespace=namespace,
                       cli_args=ros + [str(TRMS_SIM_CONFIG if trms else SIM_CONFIG)])
     with spin(ros_context, [sim, pid, recorder, identifier, tuner, probe]):
-        # the TRMS: after its probe steps (the experiment's t0 is 130 s); G1: at once
-        start = 130.0 if trms else 1.0
+        # the TRMS: once settled at the operating point (its experiment's probe steps come at the
+        # start, its relays 70 s later); G1: at once
+        start = 60.0 if trms else 1.0
         assert wait(lambda: sim.sim_time >= start, 30.0 + start / 2.0), f'sim at {sim.sim_time} s'
-        gains, setpoints, result, wall = autotune_once(probe, pid, tuner, call, wait, trms, expect_failure)
-    return gains, setpoints, result, probe, wall
+        runs = [autotune_once(probe, pid, tuner, call, wait, trms, expect_failure) for _ in range(count)]
+    return runs, probe
 
 
 def test_autotune_on_g1_keeps_better_gains_measured_as_predicted(ros_context, namespace, spin, wait, call,
@@ -225,7 +235,8 @@ def test_autotune_keeps_the_old_gains_when_the_design_misses_the_ms_limit(
 @pytest.mark.slow   # about 4 minutes: FRACID_SLOW=1 (BENCHMARKS.md, section 7)
 def test_autotune_on_the_trms_keeps_gains_measured_better_or_restores_the_shipped_ones(
         ros_context, namespace, spin, wait, call, tmp_path):
-    # The nonlinear TRMS, the shipped experiment (probe steps at 60 s and 95 s, t0 = 130 s), the
+    # The nonlinear TRMS, the shipped experiment (its probe steps at its start and 35 s later,
+    # t0 = 70 s after the start; started at 60 s here, so steps at 60 s and 95 s, t0 = 130 s), the
     # identifier's fo2 structure, verification steps of 0.05 rad (pitch) and 0.1 rad (yaw), and
     # ms_max 2.5: at 1.6 no PID of relay_pid's law beats the shipped gains' IAE on this plant
     # (BENCHMARKS.md, section 7; the shipped loops have Ms 3.74 / 2.80 on its exact linearisation).
@@ -272,6 +283,36 @@ def test_autotune_on_the_trms_keeps_gains_measured_better_or_restores_the_shippe
           f"{new['measured']['iae_total']:.4f} ({'kept' if report['kept'] else 'restored'}); "
           f"measured/predicted {old['ratio']:.3f} / {new['ratio']:.3f}; "
           f"Ms {new['ms'][0]:.3f} / {new['ms'][1]:.3f}; wall {wall:.1f} s")
+
+
+@pytest.mark.slow   # about 9 minutes: FRACID_SLOW=1 (BENCHMARKS.md, section 11)
+def test_two_autotunes_in_a_row_on_the_trms_each_end_kept_or_restored_with_a_reason(
+        ros_context, namespace, spin, wait, call, tmp_path):
+    # Each experiment takes its own probe steps (relay_pid's experiment_step) and its relays 70 s
+    # after its start, so the second record holds the steps and steady levels the fit needs as
+    # the first does.  Before, the probe steps were timed once (60 s and 95 s): the second
+    # record had none, one fit did not converge and another mispredicted the running loops
+    # 11-fold.
+    runs, probe = run_autotunes(ros_context, namespace, spin, wait, call, tmp_path, 2, plant='trms',
+                                structure='fo2', steps=[0.05, 0.1], ms_max=2.5)
+    ends = [m for m, _ in probe.states if m in ('applied', 'kept', 'restored', 'failed')]
+    assert 'failed' not in ends and len(ends) == 2, probe.states
+    lines = []
+    for k, (gains, _, result, wall) in enumerate(runs):
+        report = result['autotune']
+        old, new = report['old'], report['new']
+        assert report['reason'], report
+        # the model of each experiment predicts the loops that ran it (else nothing is tried)
+        assert old['ratio'] == pytest.approx(1.0, abs=0.5), (k, old)
+        if report['kept']:
+            assert new['measured']['iae_total'] < old['measured']['iae_total']
+        else:
+            assert report['restored'] or 'measured' not in new, report['reason']
+        lines.append(f"autotune {k + 1}: {'kept' if report['kept'] else 'restored' if report['restored'] else 'kept old'}"
+                     f", measured IAE old {old['measured']['iae_total']:.4f}"
+                     + (f", new {new['measured']['iae_total']:.4f}" if 'measured' in new else '')
+                     + f", old measured/predicted {old['ratio']:.3f}, wall {wall:.0f} s; {report['reason']}")
+    print('\n' + '\n'.join(lines))
 
 
 def test_autotune_fails_at_once_with_the_reason_when_the_identification_fails(

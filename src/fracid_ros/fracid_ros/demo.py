@@ -12,7 +12,8 @@ The experiment settings are the shipped ones (``relay_pid/config/<plant>.yaml`` 
 :data:`relay_pid.presets.PRESETS`): the start time is the preset's ``t0``, the recorder takes
 the largest power of two of samples that fits the preset's window, and its pre-window reaches
 back to the rest before the setpoint steps (for the TRMS: to the settled operating point before
-the probe steps, so that the swing from the rest stays out of the record).
+the experiment's own probe steps, which the start takes, 70 s before its relays, so that the
+swing from the rest stays out of the record).
 
 Run it with ``tools/demo`` (sets up the workspace first) or, in the workspace environment,
 ``python -m fracid_ros.demo --plant trms``.
@@ -67,14 +68,16 @@ class Experiment:
 def shipped_experiment(name: str) -> Experiment:
     """The shipped experiment of ``trms``, ``g1``, ``g2`` or ``or3`` (relay_pid's preset)."""
     from relay_pid.presets import get_preset
+    from relay_pid.presets import relays_in
+    from relay_pid.presets import static_steps
     preset = get_preset(name.upper())
     t0 = float(preset['t0'])
-    setpoint = preset['setpoint']
-    probes = [t for t, size in zip(setpoint.get('probe_time', ()), setpoint.get('probe_size', ()))
-              if size != 0.0]
+    relays = relays_in(preset)
+    probes = static_steps(preset)
     # From 3 s before the first probe step (the operating point is settled there), or from the
-    # rest at t = 0 (with room for a call that comes a little after t0: the whole record).
-    pre_window = t0 - (min(probes) - 3.0) if probes else t0 + 60.0
+    # rest at t = 0 (with room for a call that comes a little after t0: the whole record); the
+    # pre-window counts back from the relays, which join the relay delay after the start.
+    pre_window = relays - (min(probes) - 3.0) if probes else relays + 60.0
     # The column's published g33 is a lead-lag, 0.87 (11.61 s + 1) e^-s / ((3.89 s + 1)(18.8 s + 1)):
     # neither pole structure holds its zero, two lags in parallel do (README, "Plants of n loops").
     lag_pairs = ('g33',) if name == 'or3' else ()

@@ -14,9 +14,10 @@ ROOT = pathlib.Path(__file__).resolve().parents[3]
 
 def test_the_shipped_experiments_take_the_presets_t0_and_a_power_of_two_of_the_window():
     trms, g1, g2 = (shipped_experiment(n) for n in ('trms', 'g1', 'g2'))
-    assert (trms.start_at, trms.sample_time, trms.samples) == (130.0, 0.01, 4096)   # 50 s window
-    # the TRMS record starts 3 s before the first probe step (60 s), at the operating point
-    assert trms.start_at - trms.pre_window == pytest.approx(57.0)
+    assert (trms.start_at, trms.sample_time, trms.samples) == (60.0, 0.01, 4096)   # 50 s window
+    # the TRMS record starts 3 s before the experiment's first probe step (at its start, 60 s),
+    # at the operating point; the relays join 70 s after the start
+    assert 130.0 - trms.pre_window == pytest.approx(57.0)
     assert (g1.start_at, g1.samples, g2.start_at, g2.samples) == (300.0, 512, 96.0, 1024)
     # the linear plants' records reach back to the rest at t = 0, with room for a late call
     assert g1.pre_window > g1.start_at and g2.pre_window > g2.start_at

@@ -30,14 +30,17 @@
 #    operating point, staggered: pitch at 5 s, yaw 10 s later (15 s); on a rig, set
 #    loop1.setpoint_before_step to its measured rest pitch.  Both outputs are within 1e-5 rad of
 #    their setpoints from 60 s on (u1 = 1.362 V, u2 = 0.720 V); no input reaches a limit.  Then
-#    small probe steps, +0.05 rad pitch at 60 s and +0.1 rad yaw at 95 s, excite the static gains
-#    at the operating point; 35 s after each the lightly damped yaw has settled again, so the
-#    record holds two steady levels that pin the four static gains.  The identified record
-#    starts just before them (the recorder's pre_window is 73 s for t0 = 130 s): the swing from
-#    the rest is far from linear (the exact
+#    small probe steps, +0.05 rad pitch at the start of the experiment and +0.1 rad yaw 35 s
+#    later, excite the static gains at the operating point; 35 s after each the lightly damped
+#    yaw has settled again, so the record holds two steady levels that pin the four static gains.
+#    They are the experiment's own (experiment_step): each start_experiment takes them, and they
+#    end with the experiment, so a second experiment (a second autotune) has them too.  The
+#    relays join 70 s after the start (relay.delay).  Started at 60 s, the experiment has its
+#    steps at 60 s and 95 s and t0 = 130 s.  The identified record starts just before the steps
+#    (the recorder's pre_window is 73 s): the swing from the rest is far from linear (the exact
 #    linearisation at the operating point, driven by the measured inputs, misses the yaw of the
 #    record by 160 % when the record includes it).
-# 5. Relays 0.02 V on u1 and 0.04 V on u2, in at t0 = 130 s (the paper gives none for the TRMS).
+# 5. Relays 0.02 V on u1 and 0.04 V on u2, in at t0 = start + 70 s (the paper gives none for the TRMS).
 #    The TRMS is lightly damped at the operating point (linearised: pitch mode zeta = 0.03 at
 #    2.07 rad/s, yaw mode zeta = 0.005 at 0.31 rad/s) and has Coulomb friction, so it responds
 #    close to linearly only to small swings: the linearisation misses the yaw of the record by
@@ -83,17 +86,17 @@
       setpoint_before_step: -0.536907
       step_delay: 0.0
       probe_step:
-        time: 60.0
-        size: 0.05
-      experiment_step:
         time: 0.0
         size: 0.0
+      experiment_step:
+        time: 0.0
+        size: 0.05
       relay:
         height: 0.02
         hysteresis: 0.0
         bias: 0.0
         sign: 1
-        delay: 0.0
+        delay: 70.0
         dead_time: 0.0
       settle_band: 0.01
       safe_min: -0.7
@@ -113,17 +116,17 @@
       setpoint_before_step: 0.0
       step_delay: 10.0
       probe_step:
-        time: 95.0
-        size: 0.1
-      experiment_step:
         time: 0.0
         size: 0.0
+      experiment_step:
+        time: 35.0
+        size: 0.1
       relay:
         height: 0.04
         hysteresis: 0.0
         bias: 0.0
         sign: 1
-        delay: 0.0
+        delay: 70.0
         dead_time: 0.0
       settle_band: 0.01
       safe_min: -1.0

@@ -55,7 +55,7 @@ from relay_pid.control import RelaySettings
 from relay_pid.experiment import mixed_sinusoid
 from relay_pid.experiment import step_setpoint
 
-__all__ = ['PRESETS', 'get_preset', 'make_controller', 'make_setpoint', 'relay_phases']
+__all__ = ['PRESETS', 'get_preset', 'make_controller', 'make_setpoint', 'relay_phases', 'relays_in', 'static_steps']
 
 PRESETS: dict[str, dict[str, Any]] = {
     'G1': {
@@ -74,6 +74,7 @@ PRESETS: dict[str, dict[str, Any]] = {
                      'before': (0.0, 0.0), 'after': (1.0, 1.0)},
         # Unequal heights: with (0.1, 0.1) both loops lock to one period (12.25 s); with
         # (0.3, 0.1) they oscillate at about 4.25 s and 12.75 s.
+        'experiment_steps': ((0.0, 0.0), (0.0, 0.0)),
         'relay': {'height': (0.3, 0.1), 'bias': (0.0, 0.0), 'hysteresis': (0.0, 0.0),
                   'sign': (1, -1), 'delay': (0.0, 0.0)},
         't0': 300.0,
@@ -100,6 +101,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         'setpoint': {'kind': 'step', 'step_time': 5.0, 'step_delay': (0.0, 55.0),
                      'probe_time': (0.0, 0.0), 'probe_size': (0.0, 0.0),
                      'before': (0.0, 0.0), 'after': (1.0, 1.0)},
+        'experiment_steps': ((0.0, 0.0), (0.0, 0.0)),
         'relay': {'height': (0.1, 0.05), 'bias': (0.0, 0.0), 'hysteresis': (0.0, 0.0),
                   'sign': (1, 1), 'delay': (0.0, 0.0)},
         # The loops have settled 36 s after loop 2's step; the record from rest to the window's
@@ -127,11 +129,13 @@ PRESETS: dict[str, dict[str, Any]] = {
             '0.01 rad and the identifier finds the two paths into each output nearly collinear; '
             '(4) steps from the rest (pitch -0.536907, yaw 0 rad) to the operating point, '
             'staggered: pitch at 5 s, yaw 10 s later; settled from 60 s on; then small probe '
-            'steps (+0.05 rad pitch at 60 s, +0.1 rad yaw at 95 s) from which the identified '
+            'steps, the experiment\'s own (+0.05 rad pitch at its start, 60 s, +0.1 rad yaw 35 s '
+            'later; each experiment takes them and they end with it) from which the identified '
             'record starts (the swing from the rest is far from linear: the exact '
             'linearisation at the operating point predicts the yaw of the relay window with '
             '160 % error after it, 10 % after the probe steps with these relays); '
-            '(5) small, unequal relays, 0.02 V on u1 and 0.04 V on u2, relays in at 130 s: '
+            '(5) small, unequal relays, 0.02 V on u1 and 0.04 V on u2, relays in 70 s after the '
+            'start (130 s): '
             'the TRMS is lightly damped (pitch mode zeta 0.03, yaw mode 0.005 at the operating '
             'point) with Coulomb friction, so its response is close to linear only for small '
             'swings (relays 0.1/0.2 V: 42 % yaw error of the linearisation, 0.02/0.04 V: 10 %); '
@@ -152,12 +156,17 @@ PRESETS: dict[str, dict[str, Any]] = {
         # from the rest, on which the TRMS is far from linear, stays out of the fit.  35 s
         # after each probe the lightly damped yaw has settled again, so the record holds two
         # steady levels, which pin the four static gains.
+        # The probe steps belong to the experiment (experiment_steps, by loop: s after the start,
+        # size): each experiment's record holds its own, so a second autotune has them too.  With
+        # the start at 60 s and the relays 70 s later, the first experiment is the one of the
+        # timed probe steps at 60 s and 95 s and the relays at 130 s that this preset had before.
         'setpoint': {'kind': 'step', 'step_time': 5.0, 'step_delay': (0.0, 10.0),
-                     'probe_time': (60.0, 95.0), 'probe_size': (0.05, 0.1),
+                     'probe_time': (0.0, 0.0), 'probe_size': (0.0, 0.0),
                      'before': (-0.536907, 0.0), 'after': (-0.137, 0.5)},
+        'experiment_steps': ((0.0, 0.05), (35.0, 0.1)),
         'relay': {'height': (0.02, 0.04), 'bias': (0.0, 0.0), 'hysteresis': (0.0, 0.0),
-                  'sign': (1, 1), 'delay': (0.0, 0.0)},
-        't0': 130.0,
+                  'sign': (1, 1), 'delay': (70.0, 70.0)},
+        't0': 60.0,
         'window': 50.0,
         'duration': 180.0,
     },
@@ -177,6 +186,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         'setpoint': {'kind': 'step', 'step_time': 5.0, 'step_delay': (0.0, 0.0, 0.0),
                      'probe_time': (0.0, 0.0, 0.0), 'probe_size': (0.0, 0.0, 0.0),
                      'before': (0.0, 0.0, 0.0), 'after': (1.0, 0.5, 1.0)},
+        'experiment_steps': ((0.0, 0.0), (0.0, 0.0), (0.0, 0.0)),
         'relay': {'height': (0.3, 0.15, 0.2), 'bias': (0.0, 0.0, 0.0), 'hysteresis': (0.0, 0.0, 0.0),
                   'sign': (1, -1, 1), 'delay': (0.0, 0.0, 0.0)},
         't0': 200.0,
@@ -206,7 +216,7 @@ def get_preset(name: str | dict[str, Any], **overrides) -> dict[str, Any]:
     **overrides
         Top-level keys to replace; dict values are merged, e.g.
         ``get_preset('G1', relay={'height': (0.3, 0.1)}, t0=250.0)``.
-        ``duration`` follows ``t0 + window`` unless given.
+        ``duration`` follows the relays' start plus ``window`` (:func:`relays_in`) unless given.
 
     Raises
     ------
@@ -220,8 +230,9 @@ def get_preset(name: str | dict[str, Any], **overrides) -> dict[str, Any]:
             raise ValueError(f'unknown preset {name!r}; known: {sorted(PRESETS)}')
         preset = copy.deepcopy(PRESETS[name])
     _merge(preset, overrides, '')
-    if ('t0' in overrides or 'window' in overrides) and 'duration' not in overrides:
-        preset['duration'] = preset['t0'] + preset['window']
+    moved = 't0' in overrides or 'window' in overrides or 'delay' in overrides.get('relay', {})
+    if moved and 'duration' not in overrides:
+        preset['duration'] = relays_in(preset) + preset['window']
     return preset
 
 
@@ -290,3 +301,19 @@ def relay_phases(preset: dict[str, Any]) -> tuple[RelayPhase, ...]:
                          for i in range(n))
         phases.append(RelayPhase(phase['start'], settings))
     return tuple(phases)
+
+
+def relays_in(preset: dict[str, Any]) -> float:
+    """When the first relay joins, s: the experiment's start ``t0`` plus the least relay delay."""
+    return float(preset['t0']) + min(preset['relay']['delay'])
+
+
+def static_steps(preset: dict[str, Any]) -> list[float]:
+    """
+    The times (s, absolute) of the small setpoint steps that pin the static gains: the profile's
+    probe steps and the experiment's own steps (``experiment_steps``, after ``t0``), sorted.
+    """
+    sp = preset['setpoint']
+    times = [t for t, size in zip(sp.get('probe_time', ()), sp.get('probe_size', ())) if size != 0.0]
+    times += [float(preset['t0']) + t for t, size in preset.get('experiment_steps', ()) if size != 0.0]
+    return sorted(times)

@@ -11,7 +11,7 @@ import relay_pid.presets as presets
 from relay_pid.control import PidController, PidGains, Relay, TitoRelayPid
 from relay_pid.experiment import (ExperimentRecord, autoregressive_noise, gaussian_noise, mixed_sinusoid,
                                   run_relay_experiment, step_setpoint)
-from relay_pid.presets import PRESETS, get_preset, make_controller, make_setpoint
+from relay_pid.presets import PRESETS, get_preset, make_controller, make_setpoint, relays_in, static_steps
 from relay_pid.relay_analysis import oscillation_metrics
 from relay_pid_fake_plant import FopdtTitoPlant, wood_berry
 
@@ -218,8 +218,13 @@ def test_presets_hold_the_shipped_settings():
     assert (g1['t0'], g1['window']) == (300.0, 128.0)
     assert (g2['t0'], g2['window']) == (96.0, 32.0)
     for p in (g1, g2):
-        assert p['duration'] == p['t0'] + p['window']
+        assert p['duration'] == p['t0'] + p['window'] == relays_in(p) + p['window']
         assert set(p['relay']) == {'height', 'bias', 'hysteresis', 'sign', 'delay'}
+    # the TRMS experiment's probe steps are its own: at its start and 35 s later, its relays
+    # 70 s after the start
+    trms = PRESETS['TRMS']
+    assert trms['duration'] == relays_in(trms) + trms['window'] == 180.0
+    assert static_steps(trms) == [60.0, 95.0]
 
 
 def test_a_probe_step_follows_the_first_step_of_its_output_only():

@@ -173,10 +173,12 @@ def test_g2_shipped_settings_sustain_two_distinct_relay_oscillations(
 
 def test_trms_shipped_settings_sustain_two_distinct_relay_oscillations(
         ros_context, namespace, spin, wait, call):
-    # trms.yaml runs t0 = 130 s (after the probe steps at 60 s and 95 s) and a 50 s window;
-    # here, without the probe steps, 25 s of relay from t = 40 s (the loops have settled by
-    # 34.6 s) keep the lockstep run (6500 samples of 0.01 s) short.
-    no_probe = {'loop1.probe_step.size': 0.0, 'loop2.probe_step.size': 0.0}
+    # trms.yaml's experiment takes its probe steps at its start and 35 s later, and its relays
+    # join 70 s after the start (t0 = 130 s when started at 60 s), for a 50 s window; here,
+    # without the probe steps and the relays' delay, 25 s of relay from t = 40 s (the loops have
+    # settled by 34.6 s) keep the lockstep run (6500 samples of 0.01 s) short.
+    no_probe = {'loop1.experiment_step.size': 0.0, 'loop2.experiment_step.size': 0.0,
+                'loop1.relay.delay': 0.0, 'loop2.relay.delay': 0.0}
     (m1, m2), rec = oscillation_run(ros_context, namespace, spin, wait, call, 'trms',
                                     'trms.yaml', 40.0, 65.0, with_record=True, **no_probe)
     print(f'\nTRMS relay periods {m1.period:.3f} s (spread {m1.period_spread:.2f}), '
@@ -512,6 +514,8 @@ def test_shipped_configs_are_the_presets_with_distinct_relays():
             assert v[f'{loop}.step_delay'] == preset['setpoint']['step_delay'][i]
             assert v[f'{loop}.probe_step.time'] == preset['setpoint']['probe_time'][i]
             assert v[f'{loop}.probe_step.size'] == preset['setpoint']['probe_size'][i]
+            assert (v[f'{loop}.experiment_step.time'], v[f'{loop}.experiment_step.size']) == \
+                preset['experiment_steps'][i]
             # the safe band holds the whole setpoint step
             assert v[f'{loop}.safe_min'] < min(preset['setpoint']['before'][i],
                                                preset['setpoint']['after'][i])

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from relay_pid.experiment import run_relay_experiment
-from relay_pid.presets import PRESETS, get_preset, make_controller
+from relay_pid.presets import PRESETS, get_preset, make_controller, relays_in
 from relay_pid.relay_analysis import oscillation_metrics
 
 trms = pytest.importorskip('trms_sim.trms')
@@ -44,7 +44,10 @@ def test_trms_preset_has_the_keys_of_the_others():
     p, g1 = PRESETS['TRMS'], PRESETS['G1']
     assert set(p) == set(g1)
     assert set(p['setpoint']) == set(g1['setpoint']) and set(p['relay']) == set(g1['relay'])
-    assert p['duration'] == p['t0'] + p['window']
+    assert p['duration'] == relays_in(p) + p['window']
+    # the probe steps are the experiment's own: at its start and 35 s later, the relays 70 s on
+    assert p['experiment_steps'] == ((0.0, 0.05), (35.0, 0.1)) and p['relay']['delay'] == (70.0, 70.0)
+    assert p['setpoint']['probe_size'] == (0.0, 0.0)
     assert p['sample_time'] == trms.DEFAULT_SAMPLE_TIME
     assert p['u_limits'] == ((-LIMIT, LIMIT), (-LIMIT, LIMIT))
     # PID2 is the paper's; both loops filter the derivative with N = 100
@@ -69,17 +72,22 @@ def test_trms_record_starts_at_rest_and_settles_before_t0(shipped):
     assert rec.t[k] == pytest.approx(sp['step_time'] + sp['step_delay'][1])
     # settled after the probe steps: both errors within 0.005 rad for the 8 s before t0
     # (measured 4e-5 and 8e-4 rad)
-    late = (rec.t >= preset['t0'] - 8.0) & (rec.t < preset['t0'])
+    t0 = relays_in(preset)
+    late = (rec.t >= t0 - 8.0) & (rec.t < t0)
     assert np.max(np.abs((rec.r1 - rec.y1)[late])) < 0.005
     assert np.max(np.abs((rec.r2 - rec.y2)[late])) < 0.005
+    # the experiment's probe steps, at its start and 35 s later
+    assert rec.r1[rec.t < preset['t0']].max() == pytest.approx(sp['after'][0])
+    assert rec.r1[late] == pytest.approx(sp['after'][0] + 0.05)
+    assert rec.r2[(rec.t > preset['t0'] + 35.0)][0] == pytest.approx(sp['after'][1] + 0.1)
     # no input at its limit on the way
-    pre = rec.t < preset['t0']
+    pre = rec.t < t0
     assert at_limit(rec.u1[pre]) == 0 and at_limit(rec.u2[pre]) == 0
 
 
 def test_trms_relays_sustain_two_distinct_oscillations_without_saturation(shipped):
     preset, rec, plant = shipped
-    assert rec.t0 == preset['t0']
+    assert rec.t0 == relays_in(preset) == 130.0
     win = rec.experiment_window(preset['window'])
     assert len(win) == 5000 and win.relay.all()
     # no sample at a limit over the whole record, and the plant never clipped an input
@@ -88,7 +96,7 @@ def test_trms_relays_sustain_two_distinct_oscillations_without_saturation(shippe
     # small swings around the operating point (u1 1.362 V, u2 0.720 V): u1 in [1.38, 1.60] V,
     # u2 in [0.61, 0.95] V measured
     assert 1.3 < win.u1.min() and win.u1.max() < 1.7 and 0.5 < win.u2.min() and win.u2.max() < 1.05
-    late = win.segment(preset['t0'] + 8.0)
+    late = win.segment(rec.t0 + 8.0)
     m1 = oscillation_metrics(late.t, late.r1 - late.y1, center=0.0)
     m2 = oscillation_metrics(late.t, late.r2 - late.y2, center=0.0)
     # measured: 1.99 s (spread 19 %: the pitch beats with the yaw swing) and 2.34 s (4 %)
@@ -112,7 +120,7 @@ def test_equal_relays_lock_the_trms_loops_to_one_period():
     # why the shipped heights differ: with 0.02 V on both the loops share one period (1.80 s)
     preset = get_preset('TRMS', relay={'height': (0.02, 0.02)})
     rec, _ = run(preset)
-    late = rec.segment(preset['t0'] + 8.0)
+    late = rec.segment(relays_in(preset) + 8.0)
     m1 = oscillation_metrics(late.t, late.r1 - late.y1, center=0.0)
     m2 = oscillation_metrics(late.t, late.r2 - late.y2, center=0.0)
     assert abs(m2.period / m1.period - 1.0) < 0.02
@@ -122,7 +130,7 @@ def test_paper_pids_with_the_default_derivative_filter_are_unstable_on_the_trms(
     preset = get_preset('TRMS', gains=({**PAPER_PID1, 'n': 10.0}, {**PAPER_PID2, 'n': 10.0}),
                         setpoint={'after': (0.4, 0.5)})
     rec, _ = run(preset)
-    late = (rec.t >= 30.0) & (rec.t < preset['t0'])       # relays not in yet
+    late = (rec.t >= 30.0) & (rec.t < preset['t0'])       # the experiment not started yet
     assert np.ptp(rec.y1[late]) > 1.0                      # measured 2.7 rad
     assert at_limit(rec.u1[late]) > 0.3 * np.count_nonzero(late)
 
@@ -131,10 +139,10 @@ def test_paper_pitch_setpoint_leaves_the_relay_no_room():
     # pitch 0.4 rad at yaw 0.5 rad takes 2.495 V of 2.5 V: with the relays in, u1 sits at the
     # limit and the pitch stays below its setpoint (it never crosses it)
     preset = get_preset('TRMS', gains=({**PAPER_PID1, 'n': 100.0}, {**PAPER_PID2, 'n': 100.0}),
-                        setpoint={'after': (0.4, 0.5), 'probe_size': (0.0, 0.0)},
+                        setpoint={'after': (0.4, 0.5)}, experiment_steps=((0.0, 0.0), (0.0, 0.0)),
                         relay={'height': (0.1, 0.2)})
     rec, _ = run(preset)
-    steady = (rec.t >= preset['t0'] - 5.0) & (rec.t < preset['t0'])
+    steady = (rec.t >= relays_in(preset) - 5.0) & (rec.t < relays_in(preset))
     assert np.mean(rec.u1[steady]) == pytest.approx(2.495, abs=0.002)
     win = rec.experiment_window(preset['window'])
     assert at_limit(win.u1) > 0.5 * len(win)               # measured 71 %
