@@ -226,6 +226,7 @@ TRANSIENT_BLOCKS = 4     # the transient segment's blocks, at most, per block of
 RESCREEN_STARTS = 4     # starts per path when one path is re-screened against the other
 FINE_ITERATIONS = 240    # Levenberg-Marquardt iterations at full resolution
 FINE_STARTS = 3          # best coarse solutions refined at full resolution
+DISTINCT_SHARE = 0.01    # of more than two paths, only those further apart than this share of the box
 EMPHASIS_SHARE = 0.01       # a relay window below this share of the energy is also searched weighted up
 REPEAT_GAIN = 0.01          # a repeated global phase goes on while it lowers the cost by this share
 GLOBAL_GRID_LIMIT = 4096    # the finest grid of a repeated global phase (its memory: candidates x grid)
@@ -383,7 +384,10 @@ def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage
         x, cost = np.vstack([x, xr]), np.concatenate([cost, cr])
     # Full resolution from the best coarse solutions and, unchanged, from the seeds: the coarse
     # grid can misplace fast dynamics (G2's g22 has tau = 0.1 s against coarse blocks of 0.125 s).
-    finals = [x[k] for k in np.argsort(cost)[:FINE_STARTS]] + list(seeds or [])
+    ranked = np.argsort(cost)[:FINE_STARTS]
+    if len(coarse.paths) > 2:
+        ranked = _distinct(x[ranked], problem.upper() - problem.lower(), ranked)
+    finals = [x[k] for k in ranked] + list(seeds or [])
     stage('fine refinement', 0.75)
     # Not coarse-to-fine (:func:`refine`): from the global phase's starts the first coarser grid
     # chose the basin, and on the TRMS demo's record it chose a worse one (y2 fit 94.95 against
@@ -393,6 +397,25 @@ def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage
     best = int(np.argmin(cost))
     return {'x': x[best], 'cost': float(cost[best]), 'converged': bool(converged[best]),
             'start_costs': np.sort(cost)}
+
+
+def _distinct(x: np.ndarray, span: np.ndarray, index: np.ndarray) -> list:
+    """
+    The entries of ``index`` (solutions ``x``, best first) that are not within
+    :data:`DISTINCT_SHARE` of the box (in every parameter) of a better one kept.
+
+    With more than two paths the three best coarse solutions are often one minimum reached from
+    several starts, and each copy refined at full resolution costs as much as the first (measured
+    on the 24 outputs of the 8 random 3 x 3 records of ``benchmarks/square.py``: all three within
+    1 % of the box of the best in 13, within 1e-4 in 7; 5 have three distinct ones).  One copy
+    refined gives the same minimum: the same verdicts and worst e_f on those records.  Two
+    paths keep their three starts (their models as they were).
+    """
+    kept = []
+    for k in range(len(index)):
+        if all(np.max(np.abs(x[k] - x[c]) / span) > DISTINCT_SHARE for c in kept):
+            kept.append(k)
+    return [int(index[k]) for k in kept]
 
 
 def _pair_starts(coarse: OutputProblem, thetas: list, responses: list, ok: list, count: int, seeds) -> list:
