@@ -20,5 +20,6 @@
     seed: 0                # seed of the global search
     restarts: 0            # independent searches again for an output left unexplained (each about one search)
     lag_pairs: []          # elements fitted as two fractional lags in parallel (a zero), e.g. [g33]
+    mode_pairs: []         # elements fitted as two poles in parallel (under fo2: two modes), e.g. [g11]
     noise_model: auto      # auto: refit through an AR model of coloured residuals where that explains as well; off
     fit_process: true      # each fit in a child process (its own interpreter and core); false: in the worker thread

@@ -145,6 +145,10 @@ def _identification_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument('--lag-pair', action='append', default=[], metavar='gIJ', dest='lag_pairs',
                    help='fit this element as two fractional lags in parallel with one delay (an element '
                         'with a zero, such as a lead-lag), e.g. --lag-pair g33 (repeatable)')
+    g.add_argument('--mode-pair', action='append', default=[], metavar='gIJ', dest='mode_pairs',
+                   help='fit this element as two poles of the structure in parallel with one delay: under '
+                        'fo2 two modes (an element of a plant with two lightly damped modes), e.g. '
+                        '--mode-pair g11 (repeatable)')
     g.add_argument('--order-bounds', type=_pair, metavar='LO,HI', help='fractional order bounds (default 0.3,1.6)')
     g.add_argument('--delay-bounds', type=_pair, metavar='LO,HI', help='delay bounds in s (default 0,window/4)')
     g.add_argument('--tau-bounds', type=_pair, metavar='LO,HI', help='time-constant bounds in s')
@@ -328,7 +332,8 @@ def options_from_args(args: argparse.Namespace, **overrides) -> IdentificationOp
         'candidates', 'local_starts', 'seed', 'restarts', 'noise_model') if getattr(args, name, None) is not None}
     given.update(overrides)
     return IdentificationOptions(bounds=Bounds(**bounds), fixed_delays=dict(args.fixed_delay),
-                                 lag_pairs=tuple(getattr(args, 'lag_pairs', None) or ()), **given)
+                                 lag_pairs=tuple(getattr(args, 'lag_pairs', None) or ()),
+                                 mode_pairs=tuple(getattr(args, 'mode_pairs', None) or ()), **given)
 
 
 def _topics(args: argparse.Namespace) -> dict:

@@ -162,6 +162,9 @@ SETTINGS = {
     'lag_pairs': _s(_STRING_ARRAY, None, 'elements fitted as two fractional lags in parallel with one delay '
                     '(an element with a zero, such as a lead-lag), e.g. [g33]; empty = none',
                     constraints='element names gij of the record\'s loops, each once, or empty'),
+    'mode_pairs': _s(_STRING_ARRAY, None, 'elements fitted as two poles of the structure in parallel with one '
+                     'delay: under fo2 two modes (a plant with two lightly damped modes), e.g. [g11]; empty = none',
+                     constraints='element names gij of the record\'s loops, each once, not in lag_pairs, or empty'),
     'noise_model': _s(_STRING, 'auto', 'auto: refit an output by prediction error through an autoregressive '
                       'model of its coloured residuals where that explains the record as well; off: output '
                       'error only', constraints='auto or off'),
@@ -210,7 +213,8 @@ def options_from_parameters(values):
             rest_before=tuple(v['rest_before']) if v['rest_before'] is not None and len(v['rest_before']) else None,
             candidates=v['candidates'] or None, local_starts=v['local_starts'], seed=v['seed'],
             restarts=v['restarts'], noise_model=v['noise_model'],
-            lag_pairs=tuple(v['lag_pairs']) if v['lag_pairs'] is not None else ())
+            lag_pairs=tuple(v['lag_pairs']) if v['lag_pairs'] is not None else (),
+            mode_pairs=tuple(v['mode_pairs']) if v['mode_pairs'] is not None else ())
     except TypeError as exc:
         raise ValueError(str(exc)) from None
 

@@ -149,3 +149,50 @@ def test_a_lag_pair_result_crosses_to_a_child_process_and_back(lead_lag_record):
     text = result.models['g11'].format()
     orders = [term.split('s^')[1] for term in text.split('/')[1].split(' + ') if 's^' in term]
     assert len(set(orders)) == len(orders)
+
+
+def two_modes(k1, w1, z1, k2, w2, z2, delay):
+    """:math:`(K_1 / (s^2/w_1^2 + 2 z_1 s/w_1 + 1) + K_2 / (s^2/w_2^2 + 2 z_2 s/w_2 + 1)) e^{-Ls}`, rational."""
+    d1, d2 = np.array([1 / w1 ** 2, 2 * z1 / w1, 1.0]), np.array([1 / w2 ** 2, 2 * z2 / w2, 1.0])
+    return TransferElement(tuple(np.polyadd(k1 * d2, k2 * d1)), (2.0, 1.0, 0.0), tuple(np.polymul(d1, d2)),
+                           (4.0, 3.0, 2.0, 1.0, 0.0), delay)
+
+
+@pytest.fixture(scope='module')
+def two_mode_record():
+    """One loop on an element with two lightly damped modes (0.8 rad/s, zeta 0.3; 3 rad/s, zeta 0.15)."""
+    element = two_modes(1.0, 0.8, 0.3, 0.5, 3.0, 0.15, 0.3)
+    return element, relay_run([[element]], 0.05, [0.5], [0.3], [1.0], t0=30.0, window=80.0)
+
+
+def test_an_element_with_two_modes_is_identified_as_a_mode_pair_and_refused_as_one_double_pole(two_mode_record):
+    element, record = two_mode_record
+    single = identify(record, structure='fo2')
+    assert not single.ok and any('mode_pairs' in reason for reason in single.reasons), single.reasons
+    for structure in ('fo2', 'auto'):
+        pair = identify(record, structure=structure, mode_pairs=('g11',))
+        assert pair.ok, pair.reasons
+        model = pair.models['g11']
+        assert model.structure == 'fo2+fo2'
+        assert frequency_error(model, element) < 1.0, structure
+        assert static_gain_error(model, element) < 0.5
+        params = pair.fits['y1'].parameters
+        assert {'g11.mode2.gain', 'g11.mode2.tau1', 'g11.mode2.order1'} <= set(params)
+        assert 'g11.mode2.delay' not in params and params['g11.delay'] == pytest.approx(0.3, abs=0.02)
+    # both peaks, where a single double pole misses one
+    w = np.array([0.8, 3.0])
+    assert np.abs(model.frequency_response(w)) == pytest.approx(np.abs(element.frequency_response(w)), rel=0.01)
+    assert frequency_error(single.models['g11'], element) > 20 * frequency_error(model, element)
+
+
+def test_mode_pairs_are_checked_and_set_from_the_command_line_and_the_node():
+    from fracid_ros import cli
+    from fracid_ros.identifier_node import options_from_parameters
+    with pytest.raises(ValueError, match='g11 is in both lag_pairs and mode_pairs'):
+        IdentificationOptions(lag_pairs=('g11',), mode_pairs=('g11', 'g22'))
+    with pytest.raises(ValueError, match="mode_pairs names an unknown element 'g1'"):
+        IdentificationOptions(mode_pairs=('g1',))
+    args = cli.build_parser().parse_args(['identify', 'record.csv', '--mode-pair', 'g11', '--mode-pair', 'g21'])
+    assert cli.options_from_args(args).mode_pairs == ('g11', 'g21')
+    assert options_from_parameters({'mode_pairs': ['g12']}).mode_pairs == ('g12',)
+    assert options_from_parameters({}).mode_pairs == ()

@@ -108,6 +108,9 @@ AGREEMENT_MARGIN = 0.25             # the record fit may leave this much more of
 NOISE_MODEL_ORDER = 4               # autoregressive noise model's order, at most
 COLOURED_GAIN = 1.2                 # residual variance over the noise model's innovation variance: coloured above
 NOISE_MODEL_PASSES = 3              # noise model estimated and the fit refitted through it, at most
+#: Double-pole starts from the single-pole fit, at most: two per path would be 2^8 for the four
+#: mode pairs of a TITO output (as many starts as the whole search has); four paths have 16.
+MAX_DOUBLE_POLE_SEEDS = 16
 
 
 def _is_element_name(name) -> bool:
@@ -180,6 +183,20 @@ class IdentificationOptions:
         neither pole structure holds.  In the joint fit the pair is two paths driven by the
         same input, sharing one delay; the model is their sum as one ratio
         (:meth:`FractionalModel.lag_pair`).
+    mode_pairs : tuple of str
+        Elements (``'g11'``) fitted as two poles of the fitted structure in parallel with one
+        dead time: under the double pole two modes,
+
+        .. math::
+
+            g(s) = \\Bigl(\\frac{K_1}{a_2 s^{l_2} + a_1 s^{l_1} + 1}
+                + \\frac{K_2}{b_2 s^{m_2} + b_1 s^{m_1} + 1}\\Bigr) e^{-Ls}
+
+        (``fo2+fo2``), under the single pole a lag pair (``fo1+fo1``), each under ``auto``.  The
+        elements of a multivariable plant share its poles, so an element of a plant with two
+        lightly damped modes (the TRMS's pitch at 2.07 rad/s and yaw at 0.31 rad/s) carries both,
+        and one double pole holds only one of them (BENCHMARKS.md, section 11).  The double-pole
+        fit starts from the single-pole pair, as every double pole does.
 
     """
 
@@ -200,18 +217,25 @@ class IdentificationOptions:
     restarts: int = 0
     noise_model: str = 'auto'
     lag_pairs: tuple = ()
+    mode_pairs: tuple = ()
 
     def __post_init__(self) -> None:
-        if isinstance(self.lag_pairs, str):
-            object.__setattr__(self, 'lag_pairs', tuple(v for v in self.lag_pairs.replace(',', ' ').split() if v))
-        pairs = tuple(self.lag_pairs)
-        for name in pairs:
-            if not _is_element_name(name):
-                raise ValueError(f'lag_pairs names an unknown element {name!r}; expected element names such as '
-                                 f'g11 or g33 (gij, i and j from 1 to the number of loops)')
-        if len(set(pairs)) != len(pairs):
-            raise ValueError(f'lag_pairs names an element twice: {pairs!r}')
-        object.__setattr__(self, 'lag_pairs', pairs)
+        for option in ('lag_pairs', 'mode_pairs'):
+            value = getattr(self, option)
+            if isinstance(value, str):
+                value = tuple(v for v in value.replace(',', ' ').split() if v)
+            pairs = tuple(value)
+            for name in pairs:
+                if not _is_element_name(name):
+                    raise ValueError(f'{option} names an unknown element {name!r}; expected element names such as '
+                                     f'g11 or g33 (gij, i and j from 1 to the number of loops)')
+            if len(set(pairs)) != len(pairs):
+                raise ValueError(f'{option} names an element twice: {pairs!r}')
+            object.__setattr__(self, option, pairs)
+        both = sorted(set(self.lag_pairs) & set(self.mode_pairs))
+        if both:
+            raise ValueError(f'{", ".join(both)} is in both lag_pairs and mode_pairs; an element is one pair or '
+                             f'the other')
         if self.noise_model not in NOISE_MODELS:
             raise ValueError(f'noise_model must be one of {", ".join(NOISE_MODELS)}; got {self.noise_model!r}')
         if self.structure not in STRUCTURES:
@@ -424,8 +448,22 @@ def _path_structures(structure: str, n: int = 2) -> tuple:
 
 
 def _lag_pair_paths(options: IdentificationOptions, i: int, channels: int) -> list:
-    """The paths of output i fitted as a pair of lags (:attr:`IdentificationOptions.lag_pairs`), 0-based."""
-    return [j for j in range(channels) if f'g{i + 1}{j + 1}' in options.lag_pairs]
+    """
+    The paths of output i fitted as a pair (:attr:`IdentificationOptions.lag_pairs` and
+    :attr:`~IdentificationOptions.mode_pairs`), 0-based, in order.
+    """
+    return [j for j in range(channels) if f'g{i + 1}{j + 1}' in options.lag_pairs + options.mode_pairs]
+
+
+def _pair_kinds(options: IdentificationOptions, i: int, kinds: list) -> list:
+    """
+    The structures of output i's paths with its pairs: a lag pair's two lags are single poles, a
+    mode pair's two poles are its element's structure in ``kinds``; the pairs' second paths after
+    the n element paths, in the order of :func:`_lag_pair_paths`.
+    """
+    channels = len(kinds)
+    out = ['fo1' if f'g{i + 1}{j + 1}' in options.lag_pairs else kind for j, kind in enumerate(kinds)]
+    return out + [out[j] for j in _lag_pair_paths(options, i, channels)]
 
 
 def _output_problem(data: Problem, i: int, structure: str, options: IdentificationOptions, tau_box, delay_box):
@@ -433,12 +471,12 @@ def _output_problem(data: Problem, i: int, structure: str, options: Identificati
     rows.weight = criterion_weights(rows.segment, options.criterion)
     channels = data.inputs_fine.shape[1]
     pairs = _lag_pair_paths(options, i, channels)
-    kinds = ['fo1' if j in pairs else kind for j, kind in enumerate(_path_structures(structure, channels))]
+    kinds = _pair_kinds(options, i, list(_path_structures(structure, channels)))
     delays = [options.fixed_delays.get(f'g{i + 1}{j + 1}') for j in range(channels)]
+    delays += [delays[j] for j in pairs]
+    # The second part of each pair: one more path on the same input, after the n element paths,
+    # its delay the first part's (or the same fixed delay).
     paths = [PathStructure(kind, options.bounds, delay, tau_box, delay_box) for kind, delay in zip(kinds, delays)]
-    # The second lag of each pair: one more path on the same input, after the n element paths,
-    # its delay the first lag's (or the same fixed delay).
-    paths += [PathStructure('fo1', options.bounds, delays[j], tau_box, delay_box) for j in pairs]
     tied = {channels + k: j for k, j in enumerate(pairs)}
     inputs = data.inputs_fine
     static = None
@@ -466,7 +504,7 @@ def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by
         n_used = int(np.count_nonzero(problem.weights))
         seeds = list(seeds_by_structure.get(structure, []))
         if structure == 'fo2' and single is not None:
-            seeds = double_pole_seeds(single[1], single[0], problem, tau_box) + seeds
+            seeds = _spread(double_pole_seeds(single[1], single[0], problem, tau_box), MAX_DOUBLE_POLE_SEEDS) + seeds
         # The record's relay window is also searched with more weight if the transient swamps
         # it, and a misleading coarse grid makes the search repeat finer; the double pole starts
         # from the single pole's solution, which has had both (on the TRMS, both again for the
@@ -500,8 +538,8 @@ def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by
                  'fo2': out['fo2'].problem.split(out['fo2'].fit['x'])}
         n_paths = len(out['fo1'].problem.paths)
         channels = data.inputs_fine.shape[1]
-        pairs = _lag_pair_paths(options, i, channels)
-        free = [j for j in range(channels) if j not in pairs]      # a pair's lags are single poles in both
+        # a lag pair's lags are single poles in both fits; a mode pair's two poles follow its element
+        free = [j for j in range(channels) if f'g{i + 1}{j + 1}' not in options.lag_pairs]
         for choice in itertools.product(('fo1', 'fo2'), repeat=len(free)):
             if len(set(choice)) < 2:
                 continue
@@ -510,13 +548,20 @@ def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by
                 kinds[j] = kind
             structure = '/'.join(kinds)
             problem = _output_problem(data, i, structure, options, tau_box, delay_box)
-            seed = problem.join([parts[kinds[j] if j < channels else 'fo1'][j] for j in range(n_paths)])
+            seed = problem.join([parts[problem.paths[j].structure][j] for j in range(n_paths)])
             x, cost, converged = refine(problem, seed[None], tolerance=1e-8)
             fit = {'x': x[0], 'cost': float(cost[0]), 'converged': bool(converged[0])}
             problem, fit, stats = _refine_until_precise(problem, fit, i, data)
             p = n_paths + int(data.levels.sum()) + problem.size
             out[structure] = _Candidate(data.kind, structure, problem, fit, stats, _bic(stats['sse'], n_used, p), data)
     return out
+
+
+def _spread(seeds: list, count: int) -> list:
+    """At most ``count`` of ``seeds``, evenly spread over the list (all of them when they are fewer)."""
+    if len(seeds) <= count:
+        return seeds
+    return [seeds[k] for k in np.unique(np.linspace(0, len(seeds) - 1, count).round().astype(int))]
 
 
 def _refine_until_precise(problem: OutputProblem, fit: dict, i: int, data: Problem):
@@ -749,8 +794,9 @@ def _whitened(candidate: _Candidate, i: int, options: IdentificationOptions, noi
 @dataclass(frozen=True)
 class LagPairModel:
     """
-    The model of a lag pair from its parameters ``(K1, theta1, K2, theta2)`` (the second lag's own
-    ones: a tied delay is the first's), as its band and the result's covariances need it.
+    The model of a pair (a lag pair, or a mode pair of two double poles) from its parameters
+    ``(K1, theta1, K2, theta2)`` (the second part's own ones: a tied delay is the first's), as its
+    band and the result's covariances need it; its structure is ``fo1+fo1`` or ``fo2+fo2``.
 
     A class, not a closure, so that a result crosses to the fit's child process and back.
     """
@@ -767,7 +813,8 @@ class LagPairModel:
         if self.tied:
             rest = np.append(rest, lead[self.first.names.index('delay')])
         return FractionalModel.parallel(self.first.model(float(p[0]), lead),
-                                        self.second.model(float(p[1 + self.first_size]), rest), structure='fo1+fo1')
+                                        self.second.model(float(p[1 + self.first_size]), rest),
+                                        structure=f'{self.first.structure}+{self.second.structure}')
 
 
 def _band(candidate: _Candidate, j: int, block_width: float, second: int | None = None):
@@ -901,8 +948,8 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
             reasons.append(f'{label}: the model leaves {100 * unexplained / signal:.1f} % (RMS) of the relay window '
                            f'unexplained where the record\'s noise is {100 * noise_rms / signal:.2f} %: it misses '
                            f'part of the response (another structure, such as an element with a zero: lag_pairs fits '
-                           f'one as two lags in parallel; a nonlinear plant, a disturbance, or parts of the '
-                           f'record that disagree)'
+                           f'one as two lags in parallel; an element with two modes: mode_pairs fits one as two '
+                           f'double poles; a nonlinear plant, a disturbance, or parts of the record that disagree)'
                            + ('' if options.restarts else '; on a linear plant the search may have missed the '
                               'minimum: restarts = 2 searches again from other starts'))
         params = {}
@@ -920,13 +967,14 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
             at_bound = [n for n, v, lo, hi in zip(path.names, theta, path.lower, path.upper)
                         if min(v - lo, hi - v) < 1e-6 * (hi - lo) and n != 'order_gap']
             if second is not None:
-                lag2 = problem.paths[second]
+                other = problem.paths[second]
                 theta2 = stats['params'][second]
-                readable = lag2.readable(float(stats['gains'][second]), theta2, f'{name}.lag2')
-                readable.pop(f'{name}.lag2.delay', None)
+                part = path_label(problem, i, second)
+                readable = other.readable(float(stats['gains'][second]), theta2, part)
+                readable.pop(f'{part}.delay', None)
                 params.update(readable)
-                at_bound += [f'lag2.{n}' for n, v, lo, hi in zip(problem.own_names(second), theta2, lag2.lower,
-                                                                   lag2.upper)
+                at_bound += [f'{part[len(name) + 1:]}.{n}' for n, v, lo, hi in zip(problem.own_names(second), theta2,
+                                                                                   other.lower, other.upper)
                              if min(v - lo, hi - v) < 1e-6 * (hi - lo)]
             if at_bound:
                 notes.append(f'{name}: {", ".join(at_bound)} at the search bound; widen the bounds '
@@ -940,10 +988,10 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
                     f'determine it to {100 * UNCERTAINTY_LIMIT:.0f} %')
         if abs(stats['path_corr']) > PATH_CORRELATION_LIMIT:
             a, b = (path_label(problem, i, k) for k in stats['path_pair'])
-            same = b == f'{a}.lag2'
+            same = b in (f'{a}.lag2', f'{a}.mode2')
             notes.append(f'{label}: the responses of {"its two" if len(problem.paths) == 2 else "two of its"} paths '
                          f'are nearly collinear (corr {stats["path_corr"]:.3f}); {a} and {b} are hard to separate '
-                         f'from this record: ' + ('the two lags of the pair are alike (one lag may be enough)'
+                         f'from this record: ' + ('the two parts of the pair are alike (one may be enough)'
                                                   if same else 'make the two relay excitations differ'))
         q, q_limit = stats['whiteness']
         if q > q_limit and stats['fit_percent'] < EXACT_FIT_PERCENT:

@@ -304,9 +304,15 @@ def gain_columns(problem: OutputProblem, q: int) -> np.ndarray:
 
 
 def path_label(problem: OutputProblem, output_index: int, j: int) -> str:
-    """``g{i}{j}`` of path j; the second lag of a pair (a path tied to its element's first) ``g{i}{j}.lag2``."""
+    """
+    ``g{i}{j}`` of path j; the second part of a pair (a path tied to its element's first)
+    ``g{i}{j}.lag2`` (a single pole) or ``g{i}{j}.mode2`` (a double pole).
+    """
     leader = problem.tied.get(j)
-    return f'g{output_index + 1}{j + 1}' if leader is None else f'g{output_index + 1}{leader + 1}.lag2'
+    if leader is None:
+        return f'g{output_index + 1}{j + 1}'
+    part = 'mode2' if problem.paths[j].structure == 'fo2' else 'lag2'
+    return f'g{output_index + 1}{leader + 1}.{part}'
 
 
 def discretisation_error(problem: OutputProblem, x: np.ndarray, gains: np.ndarray) -> float:
