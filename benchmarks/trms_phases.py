@@ -2,22 +2,23 @@
 TRMS: relay phases in one run, the frequencies each phase puts into the record, and the model's |g|.
 
 1. The shipped TRMS experiment (relay_pid preset 'TRMS': settle at the operating point, the
-   experiment's probe steps, relays in 70 s after its start, t0 = 130 s) on the nonlinear simulator, without ROS, with the relay phases
-   given (``--phases``): each phase from its start (s after t0) runs loop i's relay with its
-   height and a dead time in series (:class:`relay_pid.control.Relay`), which moves the loop's
-   oscillation to where :math:`\\arg P_{ii}(j\\omega) - \\omega\\theta = -\\pi` (P the loop as the relay
-   sees it, the PIDs closed).  ``--phases ''`` is the shipped single-phase experiment.
+   experiment's probe steps, relays in 70 s after its start, t0 = 130 s) on the nonlinear
+   simulator, without ROS, with the relay phases given (``--phases``): each phase from its start
+   (s after t0) runs loop i's relay with its height and a dead time in series
+   (:class:`relay_pid.control.Relay`), which moves the loop's oscillation to where
+   :math:`\\arg P_{ii}(j\\omega) - \\omega\\theta = -\\pi` (P the loop as the relay sees it, the
+   PIDs closed).  ``--phases ''`` is the shipped single-phase experiment.
 2. Per phase and loop: the oscillation's frequency and amplitude (``oscillation_metrics`` of the
-   error over the phase's last 70 %), and the share of each input's power (deviation from its
-   mean over the window) within 15 % of the two modes of the linearisation at the operating
-   point (pitch 2.07 rad/s, yaw 0.31 rad/s) and of its relay frequency.
-3. The record from 3 s before the first probe step to the end identified with the core's
-   defaults; each identified |g_ij| against the simulator's exact linearisation on a log grid
+   error over the phase's last 70 %) and the periodogram peak of the loop's input there; over
+   the whole window, the share of each input's power (its mean removed) within 15 % of the two
+   modes of the linearisation at the operating point (pitch 2.07 rad/s, yaw 0.31 rad/s).
+3. The record from 3 s before the first probe step to the end identified (``--structure``,
+   default auto, and ``--mode-pairs``); each identified |g_ij| against the simulator's exact linearisation on a log grid
    from 0.05 to 5 rad/s (the issue's band, the two modes included): the largest relative error
    of the magnitude, and the error at the two modes.
 
     python benchmarks/trms_phases.py [--phases '20:0.02,0.85:0.04,1.7;45:0.02,0.0:0.04,10'] \\
-        [--window 120] [--json benchmarks/results/trms_phases.json]
+        [--window 120] [--structure fo2] [--mode-pairs g11,g12] [--json benchmarks/results/trms_phases.json]
 
 A phase is ``start:height1,dead_time1:height2,dead_time2``; phases are separated by ``;``.
 """
@@ -151,6 +152,8 @@ def main():
     parser.add_argument('--window', type=float, default=None,
                         help='seconds of relays from t0 (default: the preset window without phases, else 120)')
     parser.add_argument('--no-fit', action='store_true', help='only the phases and the spectra')
+    parser.add_argument('--structure', default='auto', help="the identification's structure (default auto)")
+    parser.add_argument('--mode-pairs', default='', help='elements fitted as two modes, e.g. g11,g12')
     parser.add_argument('--json', type=Path, default=None)
     args = parser.parse_args()
     phases = parse_phases(args.phases)
@@ -161,7 +164,8 @@ def main():
     sim_s = time.process_time() - began
     table, whole = phase_table(rec, phases, window)
     out = {'date': time.strftime('%Y-%m-%d'), 'machine': f'{platform.machine()}, {os.cpu_count()} cores',
-           'phases': args.phases, 'window': window, 'simulation_cpu_seconds': sim_s, 'table': table,
+           'phases': args.phases, 'structure': args.structure, 'mode_pairs': args.mode_pairs, 'window': window,
+           'simulation_cpu_seconds': sim_s, 'table': table,
            'whole_window': whole}
     print(f'# TRMS, relays in at t0 = {rec.t0:g} s for {window:g} s; phases {args.phases!r}')
     print(f"{'phase':<7}{'span s':<12}{'loop':<6}{'dead s':>7}{'w error':>9}{'amp':>9}"
@@ -180,7 +184,8 @@ def main():
         arr = rec.as_array()
         record = Record.from_dataset_array(arr[:, arr[0] >= start - 1e-9])
         began = time.process_time()
-        result = identify(record)
+        result = identify(record, structure=args.structure,
+                          mode_pairs=tuple(v for v in args.mode_pairs.split(',') if v))
         fit_s = time.process_time() - began
         u_op = record.u[record.t < record.t[0] + 2.5].mean(axis=0)
         errors = magnitude_errors(result.models, u_op)
