@@ -16,6 +16,7 @@
     saturation_max: 0.0         # s an input may sit at a limit; 0.0 = 5 % of a step segment
     structure: pid              # pid | pi
     setpoint_weights: false     # design b and c too
+    robust: false               # hold the worst-case Ms over the model's 95 % bands under ms_max
     # steps: [1.0, 0.5]         # step size per loop in the criterion (n values); unset = relay_pid's setpoint steps
     segment: 0.0                # s per step of the criterion; 0.0 = from the model
     maxiter: 60                 # generations of the search
