@@ -359,19 +359,26 @@ def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage
         stage(f're-screening {_round + 1}', 0.45 + 0.15 * _round)
         best = int(np.argmin(cost))
         own = coarse.split(x[best])
+        # each path's response at the best solution, computed (and for n paths weighed) once a
+        # round: every other path is screened against it (n (n - 1) evaluations before, n now)
+        at_best = [coarse.responses(k, own[k][None])[0] for k in range(n_paths)] if n_paths > 1 else []
+        at_best_weighted = []
+        if n_paths > 2:
+            with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
+                at_best_weighted = [coarse.weighted(r) for r in at_best]
         fresh = []
-        for j in range(len(coarse.paths)):
-            others = [k for k in range(len(coarse.paths)) if k != j]
-            fixed = [coarse.responses(k, own[k][None])[0] for k in others]
+        for j in range(n_paths):
+            others = [k for k in range(n_paths) if k != j]
+            fixed = [at_best[k] for k in others]
             if not all(np.all(np.isfinite(r)) for r in fixed) or not ok[j].any():
                 continue
-            if len(coarse.paths) == 2:
+            if n_paths == 2:
                 r_other = fixed[0][None]
                 screened = (coarse.pair_costs(responses[0][ok[0]], r_other)[:, 0] if j == 0
                             else coarse.pair_costs(r_other, responses[1][ok[1]])[0])
             else:
                 with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
-                    screened = coarse._conditional_costs(weighted[j], [coarse.weighted(r) for r in fixed])
+                    screened = coarse._conditional_costs(weighted[j], [at_best_weighted[k] for k in others])
             cands = thetas[j][ok[j]][np.argsort(screened)[:per_path]]
             parts = [np.repeat(part[None], len(cands), 0) for part in own]
             parts[j] = cands
