@@ -2,9 +2,9 @@
 TRMS: identify from the shipped relay experiment, then verify on fresh closed-loop runs (Table 3).
 
 1. The shipped TRMS experiment (relay_pid preset 'TRMS': settle at the operating point, the
-   experiment's probe steps, relays 0.02/0.04 V 70 s after its start, t0 = 130 s) on the nonlinear simulator, without ROS; the record
-   from 3 s before the first probe step (what the recorder keeps with the demo's pre-window) is
-   identified with the core's defaults.
+   experiment's probe steps, relays 0.02/0.04 V 70 s after its start, t0 = 130 s) on the
+   nonlinear simulator, without ROS; the record from 3 s before the first probe step (what the
+   recorder keeps with the demo's pre-window) is identified with the core's defaults.
 2. Verification runs of the same loops, relays out, from the rest: the same swing to the
    operating point, then either setpoint steps or the paper's mixed sinusoids (Table 3),
    centred on the operating point, at the paper's amplitudes and at a quarter of them.  The
