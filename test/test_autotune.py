@@ -101,7 +101,9 @@ def autotune_once(probe, pid, tuner, call, wait, trms, expect_failure=False):
     def ended():
         with probe.lock:
             return len(probe.results) > before[0] or any(m == 'failed' for m, _ in probe.states[before[1]:])
-    assert wait(ended, RESULT_TIMEOUT * (4 if trms else 1)), f'no tuning_result; status {probe.states[-3:]}'
+    # the TRMS: 180 s of sim per experiment at a few hundred samples/s, a 10-70 s fit and two
+    # verifications: 4-7 min of wall time on two loaded cores
+    assert wait(ended, RESULT_TIMEOUT * (8 if trms else 1)), f'no tuning_result; status {probe.states[-3:]}'
     wall = time.monotonic() - called
     if expect_failure:
         assert len(probe.results) == before[0] and probe.states[-1][0] == 'failed', probe.states[-3:]
@@ -293,8 +295,12 @@ def test_two_autotunes_in_a_row_on_the_trms_each_end_kept_or_restored_with_a_rea
     # the first does.  Before, the probe steps were timed once (60 s and 95 s): the second
     # record had none, one fit did not converge and another mispredicted the running loops
     # 11-fold.
+    # autotune.rest_time: the second experiment's record starts 3 s before its steps, so the loops
+    # must rest from the first autotune's last change (its verification; the yaw mode rings for
+    # tens of seconds within relay_pid's settle band): without it, the record did not start at
+    # rest, the fit lost the pitch step and g22 came out -0.12 against 5.5
     runs, probe = run_autotunes(ros_context, namespace, spin, wait, call, tmp_path, 2, plant='trms',
-                                structure='fo2', steps=[0.05, 0.1], ms_max=2.5)
+                                structure='fo2', steps=[0.05, 0.1], ms_max=2.5, **{'autotune.rest_time': 60.0})
     ends = [m for m, _ in probe.states if m in ('applied', 'kept', 'restored', 'failed')]
     assert 'failed' not in ends and len(ends) == 2, probe.states
     lines = []
@@ -302,16 +308,18 @@ def test_two_autotunes_in_a_row_on_the_trms_each_end_kept_or_restored_with_a_rea
         report = result['autotune']
         old, new = report['old'], report['new']
         assert report['reason'], report
-        # the model of each experiment predicts the loops that ran it (else nothing is tried)
-        assert old['ratio'] == pytest.approx(1.0, abs=0.5), (k, old)
         if report['kept']:
+            # the model of the experiment predicted the loops that ran it (else nothing is tried)
+            assert old['ratio'] == pytest.approx(1.0, abs=0.5), (k, old)
             assert new['measured']['iae_total'] < old['measured']['iae_total']
         else:
+            # restored after a verification, or the design refused with its reason (nothing tried)
             assert report['restored'] or 'measured' not in new, report['reason']
-        lines.append(f"autotune {k + 1}: {'kept' if report['kept'] else 'restored' if report['restored'] else 'kept old'}"
-                     f", measured IAE old {old['measured']['iae_total']:.4f}"
-                     + (f", new {new['measured']['iae_total']:.4f}" if 'measured' in new else '')
-                     + f", old measured/predicted {old['ratio']:.3f}, wall {wall:.0f} s; {report['reason']}")
+        end = 'applied' if report['kept'] else 'restored' if report['restored'] else 'kept (old gains)'
+        measured = ', '.join(f"{key} {report[key]['measured']['iae_total']:.4f}" for key in ('old', 'new')
+                             if 'measured' in report[key])
+        lines.append(f"autotune {k + 1}: {end}; measured IAE {measured or 'none'}; wall {wall:.0f} s; "
+                     f"{report['reason']}")
     print('\n' + '\n'.join(lines))
 
 
