@@ -474,8 +474,10 @@ def test_track_set_gains_and_reset_refuse_values_that_overflow_the_state():
 
 
 def _trms_tito(max_abs_output=(math.inf, math.inf)):
+    # the TRMS loops with their relays in at the experiment's start (the preset's join 70 s later)
     c = make_controller('TRMS')
     c.max_abs_output = max_abs_output
+    c.relay_delays = (0.0, 0.0)
     return c
 
 

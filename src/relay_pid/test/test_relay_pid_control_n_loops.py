@@ -210,7 +210,8 @@ def test_a_preset_of_three_loops_builds_the_three_loop_controller():
                                  'probe_size': (0.0, 0.0, 0.0)},
                        relay={'height': (0.1, 0.05, 0.2), 'bias': (0.0, 0.0, 0.0),
                               'hysteresis': (0.0, 0.0, 0.01), 'sign': (1, 1, -1),
-                              'delay': (0.0, 0.0, 1.0)})
+                              'delay': (0.0, 0.0, 1.0)},
+                       experiment_steps=((0.0, 0.0), (0.0, 0.0), (0.0, 0.0)))
     c = make_controller(three)
     assert type(c) is DecentralisedRelayPid and c.loops == 3
     assert c.pids[2].limits == (-1.0, 1.0) and c.pids[2].bias == 0.2
