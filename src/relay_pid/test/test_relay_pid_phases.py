@@ -259,3 +259,22 @@ def test_the_experiment_step_parameters(ros_context):
         assert not result.successful and 'experiment settings cannot change' in result.reason
     finally:
         node.destroy_node()
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_a_dead_time_relay_on_random_first_order_plants_meets_the_exact_limit_cycle(seed):
+    rng = np.random.default_rng(seed)
+    k, tau, theta = rng.uniform(0.5, 3.0), rng.uniform(0.3, 3.0), rng.uniform(0.05, 1.0)
+    dead, d = rng.uniform(0.0, 1.5), rng.uniform(0.1, 2.0)
+    # the plant's delay a whole number of samples (as the reference plant needs); the relay's
+    # dead time too, since a decision takes effect at the first sample that is theta later
+    h = theta / math.ceil(100.0 * theta / min(tau, theta + dead))
+    dead = h * round(dead / h)
+    amplitude, period = fopdt_cycle(k, tau, theta + dead, d)
+    plant = FopdtTitoPlant([[k, 0.0], [0.0, 1.0]], [[tau, 1.0], [1.0, 1.0]], [[theta, 0.0], [0.0, 10 * h]], h)
+    pids = [PidController(PidGains(0.0), h) for _ in range(2)]
+    c = TitoRelayPid(pids, [Relay(d, dead_time=dead), Relay(0.1)], (0.0, 0.0))
+    rec = run_relay_experiment(plant, c, 14.0 * period, 0.0)
+    m = cycle(rec, rec.r1 - rec.y1, 4.0 * period, 14.0 * period)
+    assert m.amplitude == pytest.approx(amplitude, rel=0.02), (k, tau, theta, dead, d)
+    assert m.period == pytest.approx(period, rel=0.02), (k, tau, theta, dead, d)
