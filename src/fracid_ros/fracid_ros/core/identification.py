@@ -447,7 +447,7 @@ def _path_structures(structure: str, n: int = 2) -> tuple:
     return (parts[0],) * n if len(parts) == 1 else tuple(parts)
 
 
-def _lag_pair_paths(options: IdentificationOptions, i: int, channels: int) -> list:
+def _pair_paths(options: IdentificationOptions, i: int, channels: int) -> list:
     """
     The paths of output i fitted as a pair (:attr:`IdentificationOptions.lag_pairs` and
     :attr:`~IdentificationOptions.mode_pairs`), 0-based, in order.
@@ -459,18 +459,18 @@ def _pair_kinds(options: IdentificationOptions, i: int, kinds: list) -> list:
     """
     The structures of output i's paths with its pairs: a lag pair's two lags are single poles, a
     mode pair's two poles are its element's structure in ``kinds``; the pairs' second paths after
-    the n element paths, in the order of :func:`_lag_pair_paths`.
+    the n element paths, in the order of :func:`_pair_paths`.
     """
     channels = len(kinds)
     out = ['fo1' if f'g{i + 1}{j + 1}' in options.lag_pairs else kind for j, kind in enumerate(kinds)]
-    return out + [out[j] for j in _lag_pair_paths(options, i, channels)]
+    return out + [out[j] for j in _pair_paths(options, i, channels)]
 
 
 def _output_problem(data: Problem, i: int, structure: str, options: IdentificationOptions, tau_box, delay_box):
     rows = data.rows(i)
     rows.weight = criterion_weights(rows.segment, options.criterion)
     channels = data.inputs_fine.shape[1]
-    pairs = _lag_pair_paths(options, i, channels)
+    pairs = _pair_paths(options, i, channels)
     kinds = _pair_kinds(options, i, list(_path_structures(structure, channels)))
     delays = [options.fixed_delays.get(f'g{i + 1}{j + 1}') for j in range(channels)]
     delays += [delays[j] for j in pairs]
@@ -953,7 +953,7 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
                            + ('' if options.restarts else '; on a linear plant the search may have missed the '
                               'minimum: restarts = 2 searches again from other starts'))
         params = {}
-        pairs = _lag_pair_paths(options, i, channels)
+        pairs = _pair_paths(options, i, channels)
         for j in range(channels):
             name = f'g{i + 1}{j + 1}'
             theta = stats['params'][j]
