@@ -352,3 +352,47 @@ def test_a_structure_that_does_not_hold_keeps_its_output_error_fit_where_the_noi
     kept = [s['noise_model'] for s in result.strategy.values() if not s['noise_model']['used']]
     assert kept and all('the residuals are not only noise' in m['why'] for m in kept), result.strategy
     assert all(m['output_error_cost_ratio'] > m['allowed_ratio'] for m in kept)
+
+
+def test_a_record_logged_after_the_step_before_the_loops_settle_is_fitted_with_its_past_unknown(truth):
+    # Logging starts 50 s after loop 1's step; the relays join at 150 s, before loop 2 (stepped
+    # at 110 s) has settled.  With no rest and no steady state before the window this record
+    # allowed no fit; its inputs before the first sample are now steps of free height.
+    record = g1_record(t0=150.0)
+    keep = record.t >= 60.0
+    late = Record.from_signals(record.t[keep], record.u[keep], record.y[keep], t0=record.t0)
+    result = identify(late)
+    assert any('the inputs before the record are unknown' in n for n in result.notes)
+    assert result.ok and worst_error(result, truth('G1')) < 0.05
+
+
+def test_a_step_before_a_segment_gives_the_response_a_longer_record_shows():
+    # The step column of a lead L is the response to a unit step L before the segment: the
+    # response of the same path on a record that begins L earlier with that step, and so are
+    # its derivatives.
+    from fracid_ros.core.problem import Bounds, OutputProblem, PathStructure, SampleRows
+    h, m, lead = 0.1, 300, 120
+    path = PathStructure('fo1', Bounds(), None, (0.01, 100.0), (0.0, 2.0))
+    theta = np.array([[np.log(1.7), 0.7, 0.45]])
+    inputs = np.zeros((1, 2, m + lead))
+    inputs[0, 0] = 1.0
+    t_long = h * np.arange(lead, lead + m)
+    longer = OutputProblem(SampleRows(np.zeros(m, int), t_long, np.zeros(m), np.ones(m)), inputs, h, [path, path])
+    t = h * np.arange(m)
+    segment = OutputProblem(SampleRows(np.zeros(m, int), t, np.zeros(m), np.ones(m)), np.zeros((1, 2, m)), h,
+                            [path, path], steps=np.ones(1, bool), leads=((lead * h,),))
+    assert segment.columns_per_path == 3
+    y, dy = segment.columns_and_derivatives(0, theta)
+    y_long, dy_long = longer.columns_and_derivatives(0, theta)
+    np.testing.assert_allclose(y[0, 2], y_long[0, 0], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(dy[0, 2], dy_long[0, 0], rtol=1e-7, atol=1e-10)
+    np.testing.assert_allclose(segment.columns(0, theta)[0, 2], y_long[0, 0], rtol=1e-9, atol=1e-12)
+    # the step at the segment's start is the response to an input that steps there
+    stepped = OutputProblem(SampleRows(np.zeros(m, int), t, np.zeros(m), np.ones(m)), np.ones((1, 2, m)), h,
+                            [path, path])
+    np.testing.assert_allclose(y[0, 1], stepped.columns(0, theta)[0, 0], rtol=1e-9, atol=1e-12)
+    assert y[0, 1, 0] == 0.0 and y[0, 2, 0] > 0.0
+    # the global phase holds the unknown past with exponentials of the leads' time constants
+    coarse = segment.coarsened(1, free_levels=False)
+    decay = coarse.project(np.exp(-t / (lead * h)))
+    assert np.linalg.norm(decay) < 1e-9 * np.linalg.norm(np.exp(-t / (lead * h)))

@@ -92,12 +92,13 @@ def test_gains_and_conditional_costs_are_the_least_squares_fit_on_every_path():
     assert alone[0] == pytest.approx(problem.wy @ problem.wy - (a @ problem.wy) ** 2 / (a @ a), rel=1e-9)
 
 
-@pytest.mark.parametrize('structure, lag_pairs', [('fo1', ()), ('fo1/fo2/fo1', ('g22',)), ('fo2', ())])
-def test_paths_evaluated_together_give_their_columns_and_derivatives_to_the_bit(structure, lag_pairs):
+@pytest.mark.parametrize('loops, structure, lag_pairs', [(3, 'fo1', ()), (3, 'fo1/fo2/fo1', ('g22',)), (3, 'fo2', ()),
+                                                          (2, 'fo1', ()), (2, 'fo2', ()), (2, 'fo1/fo2', ('g22',))])
+def test_paths_evaluated_together_give_their_columns_and_derivatives_to_the_bit(loops, structure, lag_pairs):
     # the stacked evaluation of an output's paths (one transform per stack) is the per-path one,
     # on a coarse grid (stacked) and the full one (path by path beyond STACKED_POINTS), with
-    # input-level steps and with a lag pair's tied delay
-    elements, record = random_plant(3, 2)
+    # input-level steps and with a lag pair's tied delay; TITO too, whose fits use it
+    elements, record = random_plant(loops, 2)
     options = IdentificationOptions(structure='auto', lag_pairs=lag_pairs)
     data = prepare(record, options).problems['record']
     full = _output_problem(data, 1, structure, options, (0.2, 600.0), (0.0, 30.0))

@@ -488,7 +488,8 @@ def _output_problem(data: Problem, i: int, structure: str, options: Identificati
         inputs = np.concatenate([inputs, inputs[:, pairs]], axis=1)
         if static is not None:
             static = (np.concatenate([static[0], static[0][:, pairs]], axis=1),) + static[1:]
-    return OutputProblem(rows, inputs, data.h_fine, paths, static, data.levels, data.steps, tied=tied)
+    return OutputProblem(rows, inputs, data.h_fine, paths, static, data.levels, data.steps, tied=tied,
+                         leads=data.leads)
 
 
 def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by_structure: dict, stage_for):
@@ -638,6 +639,16 @@ def _choose(fitted: dict, i: int, options, tau_box, delay_box) -> tuple[_Candida
             strategy['chosen'] = 'record'
             strategy['why'] = 'the record fit explains the relay window as well as its own fit does'
             return r_best, strategy, notes
+        if _unknown_past(w_best):
+            # The window's own past is unknown too, and shorter: a past it cannot hold (a memory
+            # longer than half a window) it fits with wrong models (measured on a noise-free
+            # corpus record: g21 102 % off, its relay window explained to 98.5 %, its bands under
+            # 10 %).  Its fit seeds the record's; the record's is the model, judged by the
+            # verdict with this disagreement (`_unknown_past_disagrees`).
+            strategy['chosen'] = 'record'
+            strategy['why'] = ('the inputs before the record are unknown: the window fit (its own past unknown, '
+                               'half a window long) only seeds the record fit')
+            return r_best, strategy, notes
         strategy['chosen'] = 'window'
         strategy['why'] = (f'the record fit explains the relay window {check["cost_ratio"]:.3g} times worse than the '
                            f'window fit (allowed {check["allowed_ratio"]:.3g})')
@@ -653,6 +664,29 @@ def _choose(fitted: dict, i: int, options, tau_box, delay_box) -> tuple[_Candida
     strategy['chosen'] = 'window'
     strategy['why'] = 'the record does not start at rest: only the relay window and the steady levels are fitted'
     return _best(window), strategy, notes
+
+
+def _unknown_past(candidate: _Candidate) -> bool:
+    """Whether the candidate's data start from an unknown past (input steps before a segment)."""
+    return any(seg.past for seg in candidate.data.segments)
+
+
+def _unknown_past_disagrees(chosen: _Candidate, fitted: dict, label: str) -> str | None:
+    """
+    Why a model from a record with an unknown past is not ok: its record fit explains the relay
+    window worse than the window's own fit (a missed minimum, or parts that disagree), or None.
+    """
+    window = fitted.get('window')
+    if window is None or chosen.kind != 'record' or not _unknown_past(chosen):
+        return None
+    check = _agreement(chosen, _best(window))
+    if check['agree']:
+        return None
+    return (f'{label}: the fit of the record from its unknown past explains the relay window with '
+            f'{check["record_relay_fit_percent"]:.2f} % against {check["window_relay_fit_percent"]:.2f} % for the '
+            f'window\'s own fit (cost {check["cost_ratio"]:.3g} times, allowed {check["allowed_ratio"]:.3g}): the '
+            f'search may have missed the minimum, or the record\'s parts disagree; restarts = 2 searches again, '
+            f'and a record from before the step (or given its rest, rest_before) determines more')
 
 
 def _explained(stats: dict, noise_rms: float) -> bool:
@@ -932,6 +966,9 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
         chosen, strategy['noise_model'] = _whitened(chosen, i, options, floor[i])
         strategy['hopped'] = bool(chosen.fit.get('hopped', False))
         strategies[label] = strategy
+        disagreement = _unknown_past_disagrees(chosen, fitted, label)
+        if disagreement:
+            reasons.append(disagreement)
         notes.extend(choice_notes)
         stats, problem, fit, data = chosen.stats, chosen.problem, chosen.fit, chosen.data
         converged = fit['converged'] and stats['fit_percent'] >= MIN_FIT_PERCENT

@@ -18,6 +18,11 @@ them the record holds and which are trustworthy:
   the setpoint step shows its inputs constant for a few samples only because the plant's dead
   time holds the outputs, and is not at rest, see :func:`initial_rest`).  A user who knows the
   state before the record can say so (``rest_before``).
+* with neither (logging began after a step, and the relays joined before the loops settled):
+  the **unknown past**.  Both problems start from an unknown state: the record from its first
+  sample, the window from half a window before it, each with the inputs before it as input
+  steps of free height at lead times before its start (:func:`_unknown_past_problem`): the
+  initial state is estimated with the models.
 
 Blocks are the record's samples (or ``M`` blocks over the window); a window need not hold a
 power of two of them: the evaluation is a causal convolution (by FFT), and the dense Haar
@@ -68,6 +73,7 @@ class Segment:
     y_ref: np.ndarray            # (c,)
     free_level: bool = True      # the output level is fitted (False: the user gave it)
     free_input: bool = False     # the input level before the segment is fitted too
+    past: tuple = ()             # lead times (s) of input steps of free height before the start (an unknown past)
 
 
 @dataclass(frozen=True)
@@ -92,6 +98,10 @@ class Problem:
     @property
     def steps(self) -> np.ndarray:
         return np.array([seg.free_input for seg in self.segments])
+
+    @property
+    def leads(self) -> tuple:
+        return tuple(seg.past for seg in self.segments)
 
     @property
     def relay_rows(self) -> np.ndarray:
@@ -134,7 +144,7 @@ class Prepared:
 
 def _segment(record: Record, kind: str, start: float, length: float, grid: int, h_fine: float,
              u_ref: np.ndarray, y_ref: np.ndarray, window: tuple, free_level: bool = True,
-             free_input: bool = False) -> Segment:
+             free_input: bool = False, past: tuple = ()) -> Segment:
     t = record.t
     ts = record.sample_time
     inputs_fine = zoh_block_averages(t, record.u - u_ref, start, h_fine, grid).T
@@ -142,7 +152,7 @@ def _segment(record: Record, kind: str, start: float, length: float, grid: int, 
     times = np.maximum(t[inside] - start, 0.0)
     in_window = (t[inside] >= window[0] - 1e-9 * ts) & (t[inside] < window[0] + window[1] - 1e-9 * ts)
     return Segment(kind, start, length, inputs_fine, times, record.y[inside] - y_ref, in_window, u_ref, y_ref,
-                   free_level, free_input)
+                   free_level, free_input or bool(past), tuple(past))
 
 
 def noise_scale(values: np.ndarray) -> np.ndarray:
@@ -303,8 +313,8 @@ def initial_rest(record: Record) -> tuple[int, str | None]:
     first_y = _first_sustained(np.any(np.abs(ypre - np.median(ypre[:4], axis=0)) > ytol, axis=1))
     if first_y <= rest and rest < len(pre):
         return 0, (f'the outputs move at sample {first_y} while the inputs hold still until sample {rest}: '
-                   f'the record does not start at rest (it starts at or after a step), so its transient '
-                   f'is not fitted; give the state before the record (rest_before) if it is known')
+                   f'the record does not start at rest (it starts at or after a step), so the state before '
+                   f'it is unknown; give it (rest_before) if it is known')
     if first_y < rest:
         return 0, (f'the outputs move at sample {first_y} while the inputs hold still: the record does '
                    f'not start at rest')
@@ -478,6 +488,25 @@ def prepare(record: Record, options) -> Prepared:
                                       free, problems.get('window'), u_ss, y_ss, pre_span, free_input)
             if problem is not None:
                 problems['record'] = problem
+        elif 'window' not in problems and rest_before is None and options.transient != 'on':
+            # Logging began after a step and the loops had not settled before the window: the
+            # inputs before the record are unknown, and with them the free response the record
+            # starts with.  The record is fitted from its first sample with those inputs as
+            # steps of free height before it (the initial state, estimated with the models).
+            # The relay window, from half a window before it, with its past unknown too: its fit,
+            # where the relay separates the paths, starts the record's (on a corpus record the
+            # record's own search ended at 10^5 times the cost of the minimum the truth is in).
+            before = min(int(round(PRE_WINDOW_FRACTION * length / h)), int(math.floor((start - first) / h + 1e-9)))
+            problems['window'] = _unknown_past_problem(record, start, length, m_window, h, ratio, before,
+                                                       'window')
+            problem = _unknown_past_problem(record, start, length, m_window, h, ratio,
+                                            int(math.floor((start - first) / h + 1e-9)))
+            problems['record'] = problem
+            seg = problem.segments[0]
+            notes.append(f'the record does not start at rest and the loops had not settled before the window: '
+                         f'the inputs before the record are unknown, and the record is fitted from its first '
+                         f'sample ({seg.start:.6g} s) with them as {len(seg.past) + 1} input steps of free height '
+                         f'up to {max(seg.past):.4g} s before it (its initial state estimated with the models)')
         elif options.transient == 'on':
             raise IdentificationError(
                 'transient = on, but the record does not start at rest'
@@ -492,6 +521,39 @@ def prepare(record: Record, options) -> Prepared:
             f'the loops have settled')
     return Prepared(h, ratio, (start, length), m_window, problems, corr, (u_ss, y_ss), notes, rest, settled, pair,
                     correlations)
+
+
+#: input steps before a record whose past is unknown: at the record's length before its start, and
+#: at halves of that down to a sample (the recent past finer, as a fading memory is)
+PAST_STEPS = 8
+
+
+def _unknown_past_problem(record: Record, start: float, length: float, m_window: int, h: float,
+                          ratio: int, blocks: int, kind: str = 'record') -> Problem:
+    r"""
+    The record from ``blocks`` blocks before the window (its first sample), its inputs before that unknown.
+
+    For :math:`t \ge 0` the output is the response to the recorded inputs plus the free response
+    of the inputs before the record, :math:`\sum_j \int_{-\infty}^0 g_j(t - s) u_j(s) ds`.  An
+    input constant between the leads :math:`0 < L_1 < \dots < L_K` (and before the last) gives
+    :math:`\sum_k c_{jk} S_j(t + L_k)`, linear in the heights :math:`c_{jk}` and exact for any
+    input that is, to the leads' resolution (:meth:`OutputProblem._step_rows`).  The longest lead
+    is the segment's length (a longer past shows as a level and a slow drift the shorter leads
+    hold), the others halve down to a sample: :data:`PAST_STEPS` of them.
+    """
+    t = record.t
+    ts = record.sample_time
+    blocks = min(blocks, TRANSIENT_BLOCKS * m_window)
+    seg_start = start - blocks * h
+    m = blocks + m_window
+    span = m * h
+    past = tuple(sorted({round(span / 2 ** k / ts) * ts for k in range(PAST_STEPS)} - {0.0}))
+    inside = t >= seg_start - 1e-9 * ts
+    u_ref, y_ref = record.u[inside][0], record.y[inside][0]
+    seg = _segment(record, kind, seg_start, start + length - seg_start, m * ratio, h / ratio, u_ref, y_ref,
+                   (start, length), free_input=True, past=past)
+    spans = steady_spans(record, seg_start, start, skip_initial=False)
+    return Problem(kind, h, ratio, m * ratio, (seg,), static_rows(record, spans, u_ref, y_ref, segment=0))
 
 
 def _earliest_level(record: Record, before: float) -> tuple[float, float] | None:

@@ -294,7 +294,7 @@ class OutputProblem:
     """
 
     def __init__(self, rows: SampleRows, inputs_fine, h_fine, paths, static=None, levels=None,
-                 steps=None, whitening=None, tied=None) -> None:
+                 steps=None, whitening=None, tied=None, leads=None, decays=None) -> None:
         # static: optional (du (r, n), dy (r,), weights (r,), segment (r,)): r more rows, one per
         # steady state, whose unit-gain responses are du (G(0) of a unit-gain path is 1)
         # whitening: optional AR coefficients (a_1, ..., a_p) of the noise on the sample rows
@@ -302,6 +302,10 @@ class OutputProblem:
         # tied: optional {path: leader}: the path is the second lag of the leader's element (two
         # lags in parallel on one input), and its delay is the leader's: the joint vector holds
         # it once, in the leader's part (a fixed delay: the same on both)
+        # leads: optional per segment, lead times (s) of more input steps before its start, each
+        # of free height (a segment whose inputs before it are unknown, :meth:`_step_rows`)
+        # decays: optional per segment, time constants (s) of free exponentials projected out with
+        # its level (:meth:`project`): an unknown past's free response without the model's kernel
         segments, _, grid = inputs_fine.shape
         self.rows = rows
         self._i0, self._i1, self._frac, inside = rows.gather(h_fine, grid)
@@ -325,6 +329,13 @@ class OutputProblem:
         self.levels = levels
         self.steps = np.zeros(segments, bool) if steps is None else np.asarray(steps, bool)
         self._step_segments = np.flatnonzero(self.steps)
+        self.leads = tuple(tuple(float(v) for v in seg) for seg in leads) if leads is not None else ((),) * segments
+        # every step column: (segment, lead in grid steps); lead 0 is the step at the segment's start
+        self._step_columns = []
+        for seg in self._step_segments:
+            blocks = sorted({int(round(v / h_fine)) for v in self.leads[seg]} - {0})
+            self._step_columns += [(int(seg), 0)] + [(int(seg), b) for b in blocks if b > 0]
+        self._extension = max([b for _, b in self._step_columns], default=0)
         self.groups = groups
         self.target = np.asarray(target, dtype=float)      # (rows [+ static rows],)
         self.weights = np.asarray(weights, dtype=float)    # zero outside the data
@@ -349,6 +360,20 @@ class OutputProblem:
             norm = float(d @ d)
             if norm > 0:
                 self._level_rows.append((members, d, norm))
+        self.decays = tuple(tuple(float(v) for v in seg) for seg in decays) if decays is not None else ((),) * segments
+        self._decay_rows = []
+        for g, times in enumerate(self.decays):
+            if not times:
+                continue
+            members = np.flatnonzero(groups == g)
+            sample = np.zeros(len(self.target), bool)
+            sample[:len(rows)] = rows.segment == g
+            t = np.where(sample, np.append(rows.time, np.zeros(len(self.target) - len(rows))), 0.0)
+            cols = np.stack([self._filter(self.weights * sample * np.exp(-t / tau)) for tau in times])
+            basis, r = np.linalg.qr(self.project(cols)[:, members].T)
+            keep = np.abs(np.diag(r)) > 1e-9 * max(float(np.abs(np.diag(r)).max()), 1e-300)
+            if keep.any():
+                self._decay_rows.append((members, basis[:, keep]))
         self.wy = self.project(self._filter(self.weights * self.target))
 
     def _filter(self, a: np.ndarray) -> np.ndarray:
@@ -378,10 +403,12 @@ class OutputProblem:
         return out
 
     def project(self, a: np.ndarray) -> np.ndarray:
-        """Remove the weighted level columns from weighted vectors ``a`` (..., rows), in place."""
+        """Remove the weighted level columns (and decays) from weighted vectors ``a`` (..., rows), in place."""
         for members, d, norm in self._level_rows:
             coef = a[..., members] @ d / norm
             a[..., members] -= coef[..., None] * d
+        for members, basis in self._decay_rows:
+            a[..., members] -= (a[..., members] @ basis) @ basis.T
         return a
 
     def levels_of(self, residual: np.ndarray) -> np.ndarray:
@@ -413,34 +440,47 @@ class OutputProblem:
         return np.concatenate([y, np.broadcast_to(value, y.shape[:-1] + (rows,))], axis=-1)
 
     def _step_rows(self, cumulative: np.ndarray, derivative: bool = False) -> np.ndarray:
-        """
+        r"""
         Rows of the step columns: a path's response to a unit step of its input at the start of
         each segment with a free input level, zero elsewhere; 1 on that segment's static rows.
 
-        ``cumulative`` (..., grid) is the path's step response on the grid (the cumulative sum of
-        its pulse response); returns (..., n_steps, rows [+ static rows]).
+        A segment with ``leads`` has a step column for each lead :math:`L_k` too: the response
+        :math:`S(t + L_k)` to a unit step :math:`L_k` before its start.  With the heights free,
+        the steps span every input before the segment that is constant between the leads (and
+        before the last): the segment's free response from an unknown past, to the resolution
+        of the leads.  A step persists into the segment, so each also moves the level of the
+        static rows, by 1 per unit of height (their sum is the input level's correction).
+
+        ``cumulative`` (..., grid + extension) is the path's step response on the grid (the
+        cumulative sum of its pulse response) and as far beyond as the longest lead; returns
+        (..., n_steps, rows [+ static rows]).
         """
         lead = cumulative.shape[:-1]
-        q = len(self._step_segments)
-        z = np.zeros(lead + (q, self.segments, self.m_fine))
-        for k, seg in enumerate(self._step_segments):
-            z[..., k, seg, :] = cumulative
+        q = len(self._step_columns)
+        mf = self.m_fine
+        # the value at the segment's start first (0, or S(L_k) for a step before it), then the grid's ends
+        z = np.zeros(lead + (q, self.segments, mf + 1))
+        for k, (seg, shift) in enumerate(self._step_columns):
+            z[..., k, seg, 1:] = cumulative[..., shift:shift + mf]
+            if shift:
+                z[..., k, seg, 0] = cumulative[..., shift - 1]
         lead2 = lead + (q,)
-        flat = np.concatenate([np.zeros(lead2 + (self.segments, 1)), z], axis=-1).reshape(lead2 + (-1,))
+        flat = z.reshape(lead2 + (-1,))
         y = (1.0 - self._frac) * flat[..., self._i0] + self._frac * flat[..., self._i1]
         if self.static is None:
             return y
         seg = self.static[3]
         value = np.zeros((q, len(seg)))
         if not derivative:
-            for k, s in enumerate(self._step_segments):
+            for k, (s, _) in enumerate(self._step_columns):
                 value[k] = (seg == s).astype(float)
         return np.concatenate([y, np.broadcast_to(value, y.shape[:-1] + (len(seg),))], axis=-1)
 
     @property
     def columns_per_path(self) -> int:
-        """Linear columns of each path: its gain, then one input-level correction per segment that has one."""
-        return 1 + len(self._step_segments)
+        """Linear columns of each path: its gain, then its input steps (one per segment with a free input
+        level, and one per lead of a segment whose inputs before it are unknown)."""
+        return 1 + len(self._step_columns)
 
     def responses(self, j: int, theta: np.ndarray) -> np.ndarray:
         """Unit-gain responses of path j at the rows, shape (p, rows [+ static rows]); rows that diverge are NaN."""
@@ -455,13 +495,15 @@ class OutputProblem:
         """
         theta = np.atleast_2d(theta)
         path = self.paths[j]
-        g = path.kernels(theta, self.m_fine, self.h)
-        bad = kernel_diverges(g) | path.unstable(theta)
+        extension = self._extension if steps else 0
+        g_long = path.kernels(theta, self.m_fine + extension, self.h)     # as far as the longest lead
+        g = g_long[:, :self.m_fine]
+        bad = kernel_diverges(g_long) | path.unstable(theta)
         nfft = convolution_size(self.m_fine)
         z = convolve_spectra(self._input_spectrum(j, nfft), spectrum(g, nfft)[:, None, :], nfft, self.m_fine)
         y = self._rows(z, j)[:, None]
         if steps and len(self._step_segments):
-            y = np.concatenate([y, self._step_rows(np.cumsum(g, axis=-1))], axis=1)
+            y = np.concatenate([y, self._step_rows(np.cumsum(g_long, axis=-1))], axis=1)
         y[bad] = np.nan
         self.evaluations += theta.shape[0]
         return y
@@ -499,12 +541,25 @@ class OutputProblem:
         y = self._rows(z, j)[:, None]
         dy = self._rows(dz, j, derivative=True)[:, None]
         if steps and len(self._step_segments):
+            if self._extension:
+                # the steps before a segment need the kernel beyond the grid
+                g, dg = self._kernel_and_derivatives(path, theta, mf + self._extension)
+                bad |= kernel_diverges(g)
             y = np.concatenate([y, self._step_rows(np.cumsum(g, axis=-1))], axis=1)
             ds = self._step_rows(np.cumsum(dg, axis=-1), derivative=True)   # (p, k, q, rows)
             dy = np.concatenate([dy, np.swapaxes(ds, 1, 2)], axis=1)
         y[bad] = np.nan
         self.evaluations += p
         return y, dy
+
+    def _kernel_and_derivatives(self, path, theta: np.ndarray, m: int) -> tuple:
+        """The unit-gain pulse response of ``path`` over ``m`` grid steps and its parameter derivatives."""
+        n, d, dn, dd = path.operator_rows(theta, m, self.h, derivatives=True)
+        nfft = convolution_size(m)
+        inv_d_hat = spectrum(series_inverse(d), nfft)
+        g = convolve_spectra(spectrum(n, nfft), inv_d_hat, nfft, m)
+        dn_dd = dn - convolve_spectra(spectrum(g, nfft)[:, None, :], spectrum(dd, nfft), nfft, m)
+        return g, convolve_spectra(inv_d_hat[:, None, :], spectrum(dn_dd, nfft), nfft, m)
 
     def paths_columns_and_derivatives(self, parts) -> list:
         r"""
@@ -523,6 +578,9 @@ class OutputProblem:
         derivatives are the per-path ones to the bit.
         """
         out = [None] * len(self.paths)
+        if self._extension:
+            # steps before a segment: every path on its own, with its kernel beyond the grid
+            return [self.columns_and_derivatives(j, part) for j, part in enumerate(parts)]
         groups: dict = {}
         for j, path in enumerate(self.paths):
             groups.setdefault((path.structure, path.fixed_delay), []).append(j)
@@ -608,7 +666,7 @@ class OutputProblem:
     def whitened(self, coefficients) -> 'OutputProblem':
         """The same problem with the noise of its sample rows an autoregression (:meth:`_filter`); None: white."""
         return OutputProblem(self.rows, self.inputs, self.h, self.paths, self.static, self.levels, self.steps,
-                             coefficients, self.tied)
+                             coefficients, self.tied, self.leads, self.decays)
 
     def gains(self, *responses: np.ndarray) -> np.ndarray:
         """Weighted least-squares gains for batches of responses, one batch per path: shape (p, n)."""
@@ -697,12 +755,18 @@ class OutputProblem:
         a factor-times-coarser record would give); ``free_levels=False`` holds the segments'
         levels (and input levels) at their references.
         """
-        levels = self.levels if free_levels else np.zeros_like(self.levels)
+        # A segment whose inputs before it are unknown keeps its level free, and its free response
+        # from that past is held by exponentials of the leads' time constants instead of the
+        # model's own steps (which the screening, one column per candidate, cannot project out):
+        # held at a reference, that response would be misfit everywhere it lasts.
+        unknown = np.array([len(v) > 0 for v in self.leads])
+        levels = self.levels if free_levels else self.levels | unknown
+        decays = None if free_levels or not unknown.any() else self.leads
         if factor <= 1:
             if free_levels:
                 return self
             return OutputProblem(self.rows, self.inputs, self.h, self.paths, self.static, levels,   # no steps
-                                 tied=self.tied)
+                                 tied=self.tied, decays=decays)
         grid = -(-self.m_fine // factor) * factor
         inputs = np.zeros((self.segments, len(self.paths), grid))
         inputs[:, :, :self.m_fine] = self.inputs
@@ -729,7 +793,8 @@ class OutputProblem:
         static = None if self.static is None else (self.static[0], self.static[1],
                                                    self.static[2] / math.sqrt(factor), self.static[3])
         steps = self.steps if free_levels else None
-        return OutputProblem(rows, inputs, self.h * factor, self.paths, static, levels, steps, tied=self.tied)
+        return OutputProblem(rows, inputs, self.h * factor, self.paths, static, levels, steps, tied=self.tied,
+                             leads=self.leads if free_levels else None, decays=decays)
 
     def emphasised(self, rows: np.ndarray, share: float) -> 'OutputProblem | None':
         """
@@ -750,13 +815,13 @@ class OutputProblem:
         weight = np.where(mask, self.rows.weight * boost, self.rows.weight)
         rows_up = SampleRows(self.rows.segment, self.rows.time, self.rows.value, weight)
         return OutputProblem(rows_up, self.inputs, self.h, self.paths, self.static, self.levels, self.steps,
-                             self.whitening, self.tied)
+                             self.whitening, self.tied, self.leads, self.decays)
 
     def refined(self, factor: int) -> 'OutputProblem':
         """The same problem on a grid ``factor`` times finer: the held inputs repeated, the same rows."""
         inputs = np.repeat(self.inputs, factor, axis=-1)
         return OutputProblem(self.rows, inputs, self.h / factor, self.paths, self.static, self.levels, self.steps,
-                             self.whitening, self.tied)
+                             self.whitening, self.tied, self.leads, self.decays)
 
     @staticmethod
     def _check_tied(paths, tied) -> dict:

@@ -59,13 +59,10 @@ def _residuals_and_jacobian(problem: OutputProblem, x: np.ndarray) -> tuple:
     :math:`\partial\rho/\partial\theta_i = -P^\perp Q W \sum_c (\partial a_c/\partial\theta_i) k_c`
     over the columns of the path that :math:`\theta_i` belongs to, built from the exact derivatives.
 
-    More than two paths are evaluated together (:meth:`OutputProblem.paths_columns_and_derivatives`,
-    the same numbers with fewer calls); two path by path, as they always were.
+    The paths are evaluated together (:meth:`OutputProblem.paths_columns_and_derivatives`: the
+    same numbers, to the bit, with fewer calls).
     """
-    if len(problem.paths) > 2:
-        evaluated = problem.paths_columns_and_derivatives(problem.split(x))
-    else:
-        evaluated = [problem.columns_and_derivatives(j, part) for j, part in enumerate(problem.split(x))]
+    evaluated = problem.paths_columns_and_derivatives(problem.split(x))
     q = evaluated[0][0].shape[1]
     with np.errstate(over='ignore', invalid='ignore'):
         a = problem.weighted(np.concatenate([c for c, _ in evaluated], axis=1))            # (s, C, R)
