@@ -760,7 +760,7 @@ class OutputProblem:
         # model's own steps (which the screening, one column per candidate, cannot project out):
         # held at a reference, that response would be misfit everywhere it lasts.
         unknown = np.array([len(v) > 0 for v in self.leads])
-        levels = self.levels if free_levels else self.levels | unknown
+        levels = self.levels if free_levels else self.levels & unknown
         decays = None if free_levels or not unknown.any() else self.leads
         if factor <= 1:
             if free_levels:
