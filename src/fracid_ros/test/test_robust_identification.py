@@ -362,7 +362,7 @@ def test_a_record_logged_after_the_step_before_the_loops_settle_is_fitted_with_i
     keep = record.t >= 60.0
     late = Record.from_signals(record.t[keep], record.u[keep], record.y[keep], t0=record.t0)
     result = identify(late)
-    assert any('the inputs before the record are unknown' in n for n in result.notes)
+    assert any('the inputs before it are unknown' in n for n in result.notes)
     assert result.ok and worst_error(result, truth('G1')) < 0.05
 
 

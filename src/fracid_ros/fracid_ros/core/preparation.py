@@ -496,6 +496,9 @@ def prepare(record: Record, options) -> Prepared:
             # The relay window, from half a window before it, with its past unknown too: its fit,
             # where the relay separates the paths, starts the record's (on a corpus record the
             # record's own search ended at 10^5 times the cost of the minimum the truth is in).
+            # Only where nothing else can be fitted: beside a settled window's fit, on noisy
+            # records logged late, the freedom of that past let wrong minima pass the verdict
+            # (24 corpus records at 20 dB: 2 ok with 14 and 540 % e_f; BENCHMARKS.md section 8).
             before = min(int(round(PRE_WINDOW_FRACTION * length / h)), int(math.floor((start - first) / h + 1e-9)))
             problems['window'] = _unknown_past_problem(record, start, length, m_window, h, ratio, before,
                                                        'window')
@@ -504,9 +507,9 @@ def prepare(record: Record, options) -> Prepared:
             problems['record'] = problem
             seg = problem.segments[0]
             notes.append(f'the record does not start at rest and the loops had not settled before the window: '
-                         f'the inputs before the record are unknown, and the record is fitted from its first '
-                         f'sample ({seg.start:.6g} s) with them as {len(seg.past) + 1} input steps of free height '
-                         f'up to {max(seg.past):.4g} s before it (its initial state estimated with the models)')
+                         f'the inputs before it are unknown, and the record is fitted from its first sample '
+                         f'({seg.start:.6g} s) with them as {len(seg.past) + 1} input steps of free height up to '
+                         f'{max(seg.past):.4g} s before it (its initial state estimated with the models)')
         elif options.transient == 'on':
             raise IdentificationError(
                 'transient = on, but the record does not start at rest'
