@@ -570,11 +570,13 @@ def main() -> int:
     parser.add_argument('--json', type=Path, help='the rows and the summary, rewritten after every record')
     parser.add_argument('--quick', action='store_true', help='candidates 128 (a fast slice)')
     parser.add_argument('--restarts', type=int, default=0, help='the identification\'s restarts option')
-    parser.add_argument('--cases', type=Path,
-                        help='a corpus JSON of an earlier run: identify its records again (not --count/--seed)')
+    parser.add_argument('--cases', type=Path, nargs='+',
+                        help='corpus JSON files of earlier runs: identify their records again (not --count/--seed)')
     parser.add_argument('--noise-free', action='store_true', help='with --cases: only its noise-free records')
     parser.add_argument('--coloured', action='store_true',
                         help='with --cases: only its records with coloured noise at 20 or 30 dB')
+    parser.add_argument('--refused-before-fit', action='store_true',
+                        help='with --cases: only its records that allowed no fit (refused before a model)')
     parser.add_argument('--noise-model', choices=('auto', 'off'), help="the identification's noise_model option")
     args = parser.parse_args()
     sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -587,9 +589,10 @@ def main() -> int:
         options['noise_model'] = args.noise_model
     if args.cases is not None:
         # A row's seed is its case seed times 1000 plus the draw that gave a usable record.
-        earlier = json.loads(args.cases.read_text())['rows']
+        earlier = [row for path in args.cases for row in json.loads(path.read_text())['rows']]
         cases = [row['seed'] // 1000 for row in earlier if (not args.noise_free or row['noise'] is None)
-                 and (not args.coloured or (row['noise'] in (20.0, 30.0) and row['colour'] > 0))]
+                 and (not args.coloured or (row['noise'] in (20.0, 30.0) and row['colour'] > 0))
+                 and (not args.refused_before_fit or 'allows no fit' in row.get('error', ''))]
         args.seed, args.count = (cases[0] if cases else args.seed), len(cases)
     else:
         cases = [args.seed + index for index in range(args.count)]
