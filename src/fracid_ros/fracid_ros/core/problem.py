@@ -482,6 +482,17 @@ class OutputProblem:
         level, and one per lead of a segment whose inputs before it are unknown)."""
         return 1 + len(self._step_columns)
 
+    def step_names(self) -> list:
+        """The step columns' names: ``input_level_k`` at a segment's start, ``input_step_Ls`` L s before it."""
+        names, levels = [], 0
+        for _, shift in self._step_columns:
+            if shift:
+                names.append(f'input_step_{shift * self.h:.4g}s')
+            else:
+                names.append(f'input_level_{levels}')
+                levels += 1
+        return names
+
     def responses(self, j: int, theta: np.ndarray) -> np.ndarray:
         """Unit-gain responses of path j at the rows, shape (p, rows [+ static rows]); rows that diverge are NaN."""
         return self.columns(j, theta, steps=False)[:, 0]

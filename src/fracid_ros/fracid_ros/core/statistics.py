@@ -281,7 +281,7 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
     for j in range(n_paths):
         prefix = path_label(problem, output_index, j)
         names += [f'{prefix}.gain'] + [f'{prefix}.{n}' for n in problem.own_names(j)] \
-            + [f'{prefix}.input_level_{s}' for s in range(q - 1)]
+            + [f'{prefix}.{name}' for name in problem.step_names()]
     return {
         'gains': k, 'levels': levels, 'yhat': yhat, 'se': dict(zip(names, map(float, se))), 'cov': cov,
         'cond': cond, 'path_corr': path_corr, 'path_pair': path_pair, 'gain_rel': gain_rel, 'fit_percent': fit_percent,
