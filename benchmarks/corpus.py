@@ -542,6 +542,20 @@ def summarise(rows: list) -> dict:
     return out
 
 
+def by_logging(rows: list) -> dict:
+    """Per logging start (before, at, after the step): the median of the worst e_f at 20 dB and the band coverage."""
+    out = {}
+    for logging in ('before', 'at', 'after'):
+        part = [r for r in rows if r['logging'] == logging]
+        noisy20 = [r['worst_e_f'] for r in part if r['noise'] == 20.0 and 'e_f' in r]
+        banded = [b['error'] <= b['radius'] for r in part if r['noise'] is not None and 'band' in r
+                  for b in r['band'].values()]
+        out[logging] = {'records': len(part), 'records_20db': len(noisy20),
+                        'median_worst_20db': float(np.median(noisy20)) if noisy20 else None,
+                        'band_coverage': float(np.mean(banded)) if banded else None}
+    return out
+
+
 def case_row(seed: int, options: dict) -> dict:
     """Draw and score one case (and its exact-stamp twin when its stamps jitter): its row."""
     spec, columns, info = draw_case(seed)
@@ -578,7 +592,13 @@ def main() -> int:
     parser.add_argument('--refused-before-fit', action='store_true',
                         help='with --cases: only its records that allowed no fit (refused before a model)')
     parser.add_argument('--noise-model', choices=('auto', 'off'), help="the identification's noise_model option")
+    parser.add_argument('--summarise', type=Path, nargs='+', metavar='JSON',
+                        help='identify nothing: the summary of the rows of these corpus JSON files, and by logging')
     args = parser.parse_args()
+    if args.summarise:
+        rows = [row for path in args.summarise for row in json.loads(path.read_text())['rows']]
+        print(json.dumps({'all': summarise(rows), 'by_logging': by_logging(rows)}, indent=1))
+        return 0
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     rows = []
     began = time.perf_counter()
