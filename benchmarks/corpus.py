@@ -30,6 +30,8 @@ kept is described by its ``spec`` (JSON), from which :func:`build` makes the rec
     python benchmarks/corpus.py --count 12 --seed 7 --quick       # a fast slice
     python benchmarks/corpus.py --cases benchmarks/results/corpus.json --noise-free --jobs 2 \\
         --json benchmarks/results/corpus_noise_free.json            # an earlier run's noise-free records
+    python benchmarks/corpus.py --cases A.json B.json --refused-before-fit --jobs 2   # those that allowed no fit
+    python benchmarks/corpus.py --summarise A.json B.json          # the summary of stored rows, and by logging
 
 A record that begins at the setpoint step is identified twice: as it is, and with the rest before
 it given (``rest_before``, as a user who started logging at the step knows it); its accuracy
