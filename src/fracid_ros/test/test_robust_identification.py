@@ -231,10 +231,13 @@ def test_a_noise_spike_the_controller_sees_is_no_move_of_the_outputs_before_the_
     assert rest == 0 and 'does not start at rest' in why_not
 
 
-def _candidate(sse, relay_rms, noise=1e-6):
+def _candidate(sse, relay_rms, noise=1e-6, past=()):
+    from types import SimpleNamespace
+
     from fracid_ros.core.identification import _Candidate
     stats = {'fit_percent': 90.0, 'relay_rms': relay_rms, 'precision': 1e-12, 'sse': sse}
-    return _Candidate('window', 'fo1', problem=None, fit={'x': None}, stats=stats, bic=0.0, data=None)
+    data = SimpleNamespace(segments=(SimpleNamespace(past=past),), relay_rows=None)
+    return _Candidate('window', 'fo1', problem=None, fit={'x': None}, stats=stats, bic=0.0, data=data)
 
 
 def test_restarts_search_again_only_an_unexplained_fit_and_keep_one_better_on_both_counts(monkeypatch):
@@ -269,6 +272,13 @@ def test_restarts_search_again_only_an_unexplained_fit_and_keep_one_better_on_bo
     trials[:] = [(2.0, 1e-3), (1.5, 5e-4), (0.9, 2e-3)]
     best, ran = identification._restarted(_candidate(1.0, 1e-3), 0, options, noise_rms=1e-6)
     assert ran == 3 and best.stats['sse'] == 1.0
+    # a record whose past is unknown is searched again twice even with the option off
+    trials[:] = [(2.0, 1e-3), (1.5, 5e-4)]
+    best, ran = identification._restarted(_candidate(1.0, 1e-3, past=(4.0, 8.0)), 0, IdentificationOptions(),
+                                          noise_rms=1e-6)
+    assert ran == identification.UNKNOWN_PAST_RESTARTS == 2 and trials == []
+    _, ran = identification._restarted(_candidate(1.0, 1e-3), 0, IdentificationOptions(), noise_rms=1e-6)
+    assert ran == 0
 
 
 def test_the_noise_autoregression_recovers_its_coefficients_and_calls_white_noise_white():

@@ -685,8 +685,8 @@ def _unknown_past_disagrees(chosen: _Candidate, fitted: dict, label: str) -> str
     return (f'{label}: the fit of the record from its unknown past explains the relay window with '
             f'{check["record_relay_fit_percent"]:.2f} % against {check["window_relay_fit_percent"]:.2f} % for the '
             f'window\'s own fit (cost {check["cost_ratio"]:.3g} times, allowed {check["allowed_ratio"]:.3g}): the '
-            f'search may have missed the minimum, or the record\'s parts disagree; restarts = 2 searches again, '
-            f'and a record from before the step (or given its rest, rest_before) determines more')
+            f'search may have missed the minimum (its restarts did not find a better one), or the record\'s parts '
+            f'disagree; a record from before the step (or given its rest, rest_before) determines more')
 
 
 def _explained(stats: dict, noise_rms: float) -> bool:
@@ -718,6 +718,10 @@ def _hopped(candidate: _Candidate, i: int, options: IdentificationOptions, noise
 RESTART_SEED_STEP = 104729
 
 
+#: independent searches again, at least, for an unexplained output of a record whose past is unknown
+UNKNOWN_PAST_RESTARTS = 2
+
+
 def _restarted(candidate: _Candidate, i: int, options: IdentificationOptions,
                noise_rms: float) -> tuple[_Candidate, int]:
     """
@@ -730,11 +734,14 @@ def _restarted(candidate: _Candidate, i: int, options: IdentificationOptions,
     basin hopping, still leaves more of the relay window unexplained than the noise is searched
     again, on the same problem and structure, from other scramblings (each hopped too); one that
     leaves less of both the fitted rows and the relay window is kept, and the restarts stop once
-    one is explained.
+    one is explained.  A record whose past is unknown is searched again at least
+    :data:`UNKNOWN_PAST_RESTARTS` times: its many free steps make its landscape the most chaotic
+    (of three such corpus records left unexplained, two restarts found the true valley of one).
     """
     best, ran = candidate, 0
     emphasis = candidate.data.relay_rows if candidate.kind == 'record' else None
-    for r in range(1, options.restarts + 1):
+    restarts = max(options.restarts, UNKNOWN_PAST_RESTARTS) if _unknown_past(candidate) else options.restarts
+    for r in range(1, restarts + 1):
         if _explained(best.stats, noise_rms):
             break
         again = replace(options, seed=options.seed + RESTART_SEED_STEP * r)
@@ -987,8 +994,8 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
                            f'part of the response (another structure, such as an element with a zero: lag_pairs fits '
                            f'one as two lags in parallel; an element with two modes: mode_pairs fits one as two '
                            f'double poles; a nonlinear plant, a disturbance, or parts of the record that disagree)'
-                           + ('' if options.restarts else '; on a linear plant the search may have missed the '
-                              'minimum: restarts = 2 searches again from other starts'))
+                           + ('' if options.restarts or _unknown_past(chosen) else '; on a linear plant the search '
+                              'may have missed the minimum: restarts = 2 searches again from other starts'))
         params = {}
         pairs = _pair_paths(options, i, channels)
         for j in range(channels):
