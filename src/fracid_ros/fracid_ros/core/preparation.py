@@ -527,9 +527,8 @@ def prepare(record: Record, options) -> Prepared:
 
 
 #: input steps before a record whose past is unknown: at the record's length before its start, and
-#: at that over powers of PAST_RATIO down to a sample (the recent past finer, as a fading memory is)
+#: at halves of that down to a sample (the recent past finer, as a fading memory is)
 PAST_STEPS = 8
-PAST_RATIO = 2.0
 
 
 def _unknown_past_problem(record: Record, start: float, length: float, m_window: int, h: float,
@@ -551,7 +550,7 @@ def _unknown_past_problem(record: Record, start: float, length: float, m_window:
     seg_start = start - blocks * h
     m = blocks + m_window
     span = m * h
-    past = tuple(sorted({round(span / PAST_RATIO ** k / ts) * ts for k in range(PAST_STEPS)} - {0.0}))
+    past = tuple(sorted({round(span / 2 ** k / ts) * ts for k in range(PAST_STEPS)} - {0.0}))
     inside = t >= seg_start - 1e-9 * ts
     u_ref, y_ref = record.u[inside][0], record.y[inside][0]
     seg = _segment(record, kind, seg_start, start + length - seg_start, m * ratio, h / ratio, u_ref, y_ref,
