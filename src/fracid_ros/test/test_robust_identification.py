@@ -302,6 +302,31 @@ def test_the_noise_autoregression_recovers_its_coefficients_and_calls_white_nois
     assert white['peak'] == pytest.approx(white['variance'])
 
 
+def test_the_noise_floor_takes_white_noise_on_any_stamps_and_not_a_relay_oscillation_sampled_coarsely():
+    from fracid_ros.core.statistics import noise_floor
+    rng = np.random.default_rng(11)
+    n = 20000
+    # stamps jittering by up to 40 % of the period, a cubic trend and two relay-like signals
+    t = np.arange(n) * 0.01 + rng.uniform(-0.004, 0.004, n)
+    x = t / t[-1]
+    smooth = np.column_stack([3.0 * x ** 3 - 2.0 * x, np.sin(2 * np.pi * t / 0.4), np.sin(2 * np.pi * t / 0.4)])
+    sigma = np.array([0.01, 0.02, 0.0])
+    y = smooth + sigma * rng.standard_normal((n, 3))
+    floor = noise_floor(y, t)
+    np.testing.assert_allclose(floor[:2], sigma[:2], rtol=0.05)
+    # a sine of amplitude 1 at 40 samples a period, noise-free: below 1e-3 of its RMS, the
+    # threshold of a noise-free record (the second difference calls it 1 % noise)
+    assert floor[2] < 1e-3 * np.sqrt(0.5)
+    assert np.median(np.abs(np.diff(y[:, 2], 2))) / (0.6745 * np.sqrt(6)) > 5e-3
+    # a cubic on jittered stamps, exactly: the fourth divided difference annihilates it
+    assert noise_floor(smooth[:, :1], t)[0] < 1e-9
+    # on uniform stamps the weights are the binomial ones
+    u = rng.standard_normal((500, 1))
+    fourth = np.convolve(u[:, 0], [1, -4, 6, -4, 1], 'valid') / np.sqrt(70)
+    assert noise_floor(u)[0] == pytest.approx(np.median(np.abs(fourth)) / 0.6745)
+    assert noise_floor(u, np.arange(500) * 0.25)[0] == pytest.approx(noise_floor(u)[0])
+
+
 def test_the_whitened_criterion_is_the_prediction_error_through_the_noise_model():
     m, a = 400, 0.8
     value = np.sin(0.05 * np.arange(m))

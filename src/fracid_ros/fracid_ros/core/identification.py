@@ -946,7 +946,7 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
     in_window = (record.t >= start - 1e-9 * ts) & (record.t < start + length - 1e-9 * ts)
     window_outputs, window_model = [], []
     segments_out = {}
-    floor = noise_floor(record.y[in_window])
+    floor = noise_floor(record.y[in_window], record.t[in_window])
     channels = record.channels
     unknown = sorted(set(options.fixed_delays) - set(element_names(channels)))
     if unknown:

@@ -41,6 +41,7 @@ from fracid_ros.core.solver import fd_steps
 WHITENESS_LAGS = 20
 EXACT_FIT_PERCENT = 99.99            # a fit this close leaves nothing for a richer structure
 RESIDUAL_FLOOR = 1e-4                # of the relay window's RMS deviation: the least systematic error assumed
+NOISE_DIFFERENCE_ORDER = 4           # of the divided differences that estimate white noise (noise_floor)
 NOISE_FREE = 1e-3                    # white noise below this fraction of the signal: a noise-free record
 BAND_PROBABILITY = 0.95
 BAND_POINTS = 48                     # frequencies of a band in the result
@@ -105,17 +106,45 @@ def long_run_covariance(scores: np.ndarray, lags: int) -> np.ndarray:
     return out
 
 
-def noise_floor(record_y: np.ndarray) -> np.ndarray:
-    """
+def noise_floor(record_y: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
+    r"""
     Standard deviation of white measurement noise on the samples, per output, from the data alone.
 
-    The median absolute second difference: a smooth response contributes :math:`O(h^2)` to it,
-    white noise :math:`\\sqrt 6 \\sigma`.
+    The median absolute k-th divided difference (:data:`NOISE_DIFFERENCE_ORDER`) on the actual
+    stamps, scaled to unit norm: over k + 1 consecutive samples the weights
+    :math:`w_j = 1 / \prod_{m \ne j} (t_j - t_m)` annihilate every polynomial of degree below k,
+    so a smooth response contributes :math:`O(h^k y^{(k)})`, and divided by :math:`\|w\|`
+    white noise of any stamps gives :math:`\sigma` (the median of its absolute value
+    :math:`0.6745 \sigma`).  On uniform stamps the weights are the binomial ones,
+    :math:`(1, -4, 6, -4, 1) / \sqrt{70}` for k = 4.
+
+    Why k = 4 and the stamps: the second difference (k = 2) took the oscillation of noise-free
+    records for noise (a sine at 40 samples a period: 1 % of its RMS, with k = 4 0.01 %;
+    measured on noise-free corpus records: 0.35-0.78 % of the window's RMS, with k = 4
+    0.01-0.04 %; on white noise at 20 and 30 dB both within 10 % of the true level), and on
+    stamps jittering by 20 % the plain difference of the samples leaves a first-order term
+    :math:`(h_1 - h_2) \dot y` (0.80 % where the uniform twin of the record gave 0.23 %).  A
+    response with content near the Nyquist frequency (a loop oscillating at a few samples a
+    period) is still taken for noise, in part.
     """
-    d2 = np.diff(record_y, n=2, axis=0)
-    if len(d2) == 0:
-        return np.zeros(record_y.shape[1])
-    return np.median(np.abs(d2), axis=0) / (0.6745 * math.sqrt(6.0))
+    y = np.asarray(record_y, dtype=float)
+    k = NOISE_DIFFERENCE_ORDER
+    n = len(y) - k
+    if n < 1:
+        return np.zeros(y.shape[1])
+    if t is None:
+        t = np.arange(len(y), dtype=float)
+    else:
+        t = np.asarray(t, dtype=float)
+        t = (t - t[0]) * ((len(t) - 1) / (t[-1] - t[0]))        # in mean sample periods
+    windows = np.arange(n)[:, None] + np.arange(k + 1)[None, :]
+    tw = t[windows]
+    gaps = tw[:, :, None] - tw[:, None, :]
+    gaps[:, np.arange(k + 1), np.arange(k + 1)] = 1.0
+    w = 1.0 / np.prod(gaps, axis=2)
+    w /= np.linalg.norm(w, axis=1, keepdims=True)
+    z = np.einsum('nj,njc->nc', w, y[windows])
+    return np.median(np.abs(z), axis=0) / 0.6745
 
 
 def noise_autoregression(residuals: list, max_order: int) -> dict:
@@ -234,7 +263,8 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
     precision = max(RESIDUAL_FLOOR * rms_relay, discretisation_error(problem, x, k))
     floor = precision
     relay_rms = float(np.sqrt(np.mean(relay_resid ** 2))) if relay_resid.size else 0.0
-    white = float(noise_floor(y_relay[:, None])[0]) if y_relay.size > 3 else 0.0
+    white = (float(noise_floor(y_relay[:, None], problem.rows.time[relay_rows][relay_mask])[0])
+             if y_relay.size > 3 else 0.0)
     if white < NOISE_FREE * rms_relay:
         # A record without measurable noise: what the model leaves is systematic (a structure
         # that does not hold exactly, a process not quite at rest), not averaged away.
