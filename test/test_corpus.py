@@ -52,3 +52,19 @@ def test_basin_hopping_takes_a_fit_out_of_a_wrong_valley_to_the_true_model():
     errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
     assert max(errors.values()) <= 1.0, errors
     assert result.ok, result.reasons
+
+
+def test_an_output_whose_paths_differ_in_structure_is_searched_as_the_mixture():
+    # Corpus record 2140 (noise-free, a P loop logged after the relays joined, no step): y1's
+    # g11 is a single fractional pole, g12 a lightly damped second order.  Both uniform fits
+    # and the mixtures refined from them left 3.3 % of the relay window, g11 162 % off; the
+    # global search of the mixture finds the true model.
+    spec, columns, info = corpus.draw_case(2140)
+    from fracid_ros.core.identification import identify
+    from fracid_ros.core.metrics import frequency_error
+    result = identify(corpus.to_record(columns), window=info['window'])
+    assert result.strategy['y1']['mixtures_searched'], result.strategy['y1']
+    assert result.fits['y1'].structure == 'fo1/fo2'
+    errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
+    assert max(errors.values()) <= 1.0, errors
+    assert result.ok, result.reasons

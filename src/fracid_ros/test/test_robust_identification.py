@@ -281,6 +281,28 @@ def test_restarts_search_again_only_an_unexplained_fit_and_keep_one_better_on_bo
     assert ran == 0
 
 
+def test_the_mixtures_searched_again_are_all_with_two_loops_and_one_path_away_with_more():
+    from dataclasses import replace
+    from types import SimpleNamespace
+    from fracid_ros.core import identification
+    from fracid_ros.core.identification import IdentificationOptions
+    options = IdentificationOptions()
+
+    def candidate(structure, channels):
+        data = SimpleNamespace(inputs_fine=np.zeros((1, channels, 4)))   # (segments, inputs, grid)
+        return SimpleNamespace(structure=structure, data=data)
+    assert identification._mixtures(candidate('fo2', 2), 0, options) == ['fo1/fo2', 'fo2/fo1']
+    assert identification._mixtures(candidate('fo1/fo2', 2), 0, options) == ['fo2/fo1']
+    assert identification._mixtures(candidate('fo1', 3), 0, options) == ['fo2/fo1/fo1', 'fo1/fo2/fo1', 'fo1/fo1/fo2']
+    assert identification._mixtures(candidate('fo1/fo2/fo2', 3), 0, options) == ['fo1/fo1/fo2', 'fo1/fo2/fo1']
+    # a lag pair's element is two single poles whatever the structure: with two loops the
+    # uniform structures are its only mixtures, fitted already
+    paired = replace(options, lag_pairs=('g11',))
+    assert identification._mixtures(candidate('fo1', 2), 0, paired) == []
+    assert identification._mixtures(candidate('fo2', 3), 0, replace(options, lag_pairs=('g12',))) == [
+        'fo1/fo2/fo2', 'fo2/fo2/fo1']
+
+
 def test_the_noise_autoregression_recovers_its_coefficients_and_calls_white_noise_white():
     from fracid_ros.core.statistics import noise_autoregression
     rng = np.random.default_rng(3)

@@ -713,6 +713,97 @@ def _hopped(candidate: _Candidate, i: int, options: IdentificationOptions, noise
     return replace(candidate, fit=fit, stats=stats)
 
 
+def _rescored(candidate: _Candidate) -> float:
+    """The candidate's BIC on its current fit (basin hopping and restarts change the fit, not the score)."""
+    n_used = int(np.count_nonzero(candidate.problem.weights))
+    p = len(candidate.problem.paths) + int(candidate.data.levels.sum()) + candidate.problem.size
+    return _bic(candidate.stats['sse'], n_used, p)
+
+
+def _mixtures(candidate: _Candidate, i: int, options: IdentificationOptions) -> list:
+    """
+    The mixed structures of output i to search globally from ``candidate``: with two loops both
+    (``fo1/fo2``, ``fo2/fo1``); with more, those one path away from the candidate's structure
+    (the 2^n - 2 mixtures would cost that many global searches).
+    """
+    channels = candidate.data.inputs_fine.shape[1]
+    free = [j for j in range(channels) if f'g{i + 1}{j + 1}' not in options.lag_pairs]
+    current = list(_path_structures(candidate.structure, channels))
+    if channels == 2:
+        choices = [c for c in itertools.product(('fo1', 'fo2'), repeat=len(free)) if len(set(c)) > 1]
+    else:
+        choices = []
+        for k in range(len(free)):
+            choice = [current[j] for j in free]
+            choice[k] = 'fo2' if choice[k] == 'fo1' else 'fo1'
+            if len(set(choice)) > 1:
+                choices.append(tuple(choice))
+    out = []
+    for choice in choices:
+        kinds = list(current)
+        for j, kind in zip(free, choice):
+            kinds[j] = kind
+        if '/'.join(kinds) != candidate.structure:
+            out.append('/'.join(kinds))
+    return out
+
+
+#: RMS share of the relay window's signal that a fit may leave, at most, for the mixed search
+MIXTURE_SEARCH_LIMIT = 0.05
+
+
+def _uncertain(candidate: _Candidate, i: int, options: IdentificationOptions, block_width: float) -> bool:
+    """Whether a path of the candidate's output has a band wider than :data:`UNCERTAINTY_LIMIT` allows."""
+    channels = candidate.data.inputs_fine.shape[1]
+    pairs = _pair_paths(options, i, channels)
+    for j in range(channels):
+        second = channels + pairs.index(j) if j in pairs else None
+        if _band(candidate, j, block_width, second)[2]['max_relative'] > UNCERTAINTY_LIMIT:
+            return True
+    return False
+
+
+def _mixed_searched(candidate: _Candidate, i: int, options: IdentificationOptions, noise_rms: float,
+                    tau_box, delay_box, block_width: float, separable: bool = True) -> tuple[_Candidate, list]:
+    """
+    The chosen fit of output i, or a better one from a global search of the mixed structures;
+    also the structures searched.
+
+    With ``structure='auto'`` the mixtures of a single and a double pole (a fractional lag beside
+    a lightly damped second order) are only refined from the paths of the two uniform fits
+    (:func:`_fit_structures`).  Where each uniform fit lands in a wrong valley for the path whose
+    structure it lacks, those seeds are wrong too: on the noise-free corpus record 2140000 (y1:
+    g11 a single fractional pole, g12 a lightly damped second order) the best fit left 3.3 % of
+    the relay window and put g11 162 % off; a global search of ``fo1/fo2`` found it (0.04 %).
+    A fit that would be refused, either leaving more of the relay window than the noise, after
+    basin hopping, or with a band wider than :data:`UNCERTAINTY_LIMIT`, is searched globally as
+    each mixture (:func:`_mixtures`), and the best by BIC is kept.  Not where it leaves more than
+    :data:`MIXTURE_SEARCH_LIMIT` of the window's signal: no path's structure explains that much
+    (on the nonlinear TRMS, 7.9 and 45.5 %, the two searches cost 41 s and found nothing better).
+    Nor where the inputs move together (``separable`` False): no fit can tell the paths apart.
+    """
+    stats = candidate.stats
+    too_much = stats['relay_rms'] > MIXTURE_SEARCH_LIMIT * stats['relay_signal_rms']
+    if not separable or options.structure != 'auto' or too_much:
+        return candidate, []
+    if _explained(stats, noise_rms) and not _uncertain(candidate, i, options, block_width):
+        return candidate, []
+    best, best_bic, searched = candidate, _rescored(candidate), []
+    emphasis = candidate.data.relay_rows if candidate.kind == 'record' else None
+    for structure in _mixtures(candidate, i, options):
+        problem = _output_problem(candidate.data, i, structure, options, tau_box, delay_box)
+        fit = fit_output(problem, options, f'y{i + 1}', emphasis=emphasis, repeat=True)
+        problem, fit, stats = _refine_until_precise(problem, fit, i, candidate.data)
+        problem.evaluations += candidate.problem.evaluations
+        trial = replace(candidate, structure=structure, problem=problem, fit=fit, stats=stats)
+        trial = _hopped(trial, i, options, noise_rms)
+        trial = replace(trial, bic=_rescored(trial))
+        searched.append(structure)
+        if trial.bic < best_bic:
+            best, best_bic = trial, trial.bic
+    return best, searched
+
+
 #: Seed step between the independent searches of :func:`_restarted` (a prime, so that no restart
 #: repeats the scrambling of another output's search or of basin hopping).
 RESTART_SEED_STEP = 104729
@@ -952,6 +1043,7 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
     if unknown:
         raise IdentificationError(f'fixed_delays names {", ".join(unknown)}, which a record of {channels} loops '
                                   f'does not have (its elements: {", ".join(element_names(channels))})')
+    separable = channels == 1 or abs(prep.input_correlation) <= INPUT_COLLINEAR_LIMIT
     for i in range(channels):
         label = f'y{i + 1}'
         fitted = {}
@@ -969,6 +1061,8 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
             seeds = {s: [c.fit['x']] for s, c in fitted[kind].items()}
         chosen, strategy, choice_notes = _choose(fitted, i, options, tau_box, delay_box)
         chosen = _hopped(chosen, i, options, floor[i])
+        chosen, strategy['mixtures_searched'] = _mixed_searched(chosen, i, options, floor[i], tau_box,
+                                                                        delay_box, h, separable)
         chosen, strategy['restarts'] = _restarted(chosen, i, options, floor[i])
         chosen, strategy['noise_model'] = _whitened(chosen, i, options, floor[i])
         strategy['hopped'] = bool(chosen.fit.get('hopped', False))
