@@ -32,6 +32,7 @@ kept is described by its ``spec`` (JSON), from which :func:`build` makes the rec
         --json benchmarks/results/corpus_noise_free.json            # an earlier run's noise-free records
     python benchmarks/corpus.py --cases A.json B.json --refused-before-fit --jobs 2   # those that allowed no fit
     python benchmarks/corpus.py --cases A.json --only 2134001 2074000          # some of its rows again
+    python benchmarks/corpus.py --cases A.json --snr 20 --jobs 2               # its records at 20 dB
     python benchmarks/corpus.py --summarise A.json B.json          # the summary of stored rows, and by logging
 
 A record that begins at the setpoint step is identified twice: as it is, and with the rest before
@@ -594,6 +595,7 @@ def main() -> int:
                         help='with --cases: only its records with coloured noise at 20 or 30 dB')
     parser.add_argument('--refused-before-fit', action='store_true',
                         help='with --cases: only its records that allowed no fit (refused before a model)')
+    parser.add_argument('--snr', type=float, metavar='DB', help='with --cases: only its records at this SNR')
     parser.add_argument('--only', type=int, nargs='+', metavar='SEED',
                         help='with --cases: only the rows of these seeds (as the rows print them)')
     parser.add_argument('--noise-model', choices=('auto', 'off'), help="the identification's noise_model option")
@@ -618,6 +620,7 @@ def main() -> int:
         cases = [row['seed'] // 1000 for row in earlier if (not args.noise_free or row['noise'] is None)
                  and (not args.coloured or (row['noise'] in (20.0, 30.0) and row['colour'] > 0))
                  and (not args.refused_before_fit or 'allows no fit' in row.get('error', ''))
+                 and (args.snr is None or row['noise'] == args.snr)
                  and (not args.only or row['seed'] in args.only)]
         cases = list(dict.fromkeys(cases))          # a record in several files once
         args.seed, args.count = (cases[0] if cases else args.seed), len(cases)
