@@ -55,11 +55,12 @@ def test_basin_hopping_takes_a_fit_out_of_a_wrong_valley_to_the_true_model():
 
 
 def test_an_output_whose_paths_differ_in_structure_is_searched_as_the_mixture():
-    # Corpus record 2140 (noise-free, a P loop logged after the relays joined, no step): y1's
-    # g11 is a single fractional pole, g12 a lightly damped second order.  Both uniform fits
-    # and the mixtures refined from them left 3.3 % of the relay window, g11 162 % off; the
-    # global search of the mixture finds the true model.
-    spec, columns, info = corpus.draw_case(2140)
+    # Corpus record 2074 (noise-free, a P loop logged after the relays joined, no step): y1's
+    # g11 is a single fractional pole, g12 a fractional double pole.  Both uniform fits and the
+    # mixtures refined from them put g12 65 % off; the global search of the mixture finds the
+    # true model.  Its verdict stays not ok: with no setpoint step the relay window hardly
+    # determines g12's static gain, and the band says so.
+    spec, columns, info = corpus.draw_case(2074)
     from fracid_ros.core.identification import identify
     from fracid_ros.core.metrics import frequency_error
     result = identify(corpus.to_record(columns), window=info['window'])
@@ -67,4 +68,4 @@ def test_an_output_whose_paths_differ_in_structure_is_searched_as_the_mixture():
     assert result.fits['y1'].structure == 'fo1/fo2'
     errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
     assert max(errors.values()) <= 1.0, errors
-    assert result.ok, result.reasons
+    assert not result.ok and any(r.startswith('g12: the frequency response is uncertain') for r in result.reasons)
