@@ -1061,8 +1061,8 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
             seeds = {s: [c.fit['x']] for s, c in fitted[kind].items()}
         chosen, strategy, choice_notes = _choose(fitted, i, options, tau_box, delay_box)
         chosen = _hopped(chosen, i, options, floor[i])
-        chosen, strategy['mixtures_searched'] = _mixed_searched(chosen, i, options, floor[i], tau_box,
-                                                                        delay_box, h, separable)
+        chosen, strategy['mixtures_searched'] = _mixed_searched(chosen, i, options, floor[i], tau_box, delay_box,
+                                                                h, separable)
         chosen, strategy['restarts'] = _restarted(chosen, i, options, floor[i])
         chosen, strategy['noise_model'] = _whitened(chosen, i, options, floor[i])
         strategy['hopped'] = bool(chosen.fit.get('hopped', False))
