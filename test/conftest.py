@@ -1,9 +1,10 @@
 """
 Launch-free rclpy tests of the workspace: the harness of trms_sim.testing.
 
-A test marked ``slow`` (minutes of a nonlinear plant in lockstep and its fit; BENCHMARKS.md cites
-what it measures) runs only with ``FRACID_SLOW=1`` in the environment, so that the default suite
-stays within the CI's time.
+A test marked ``slow`` (minutes of a nonlinear plant in lockstep and its fit, or tens of seconds
+of what a benchmark measures more widely; BENCHMARKS.md cites what it measures) runs only with
+``FRACID_SLOW=1`` in the environment, so that the default suite stays within the CI's time.
+The hook sees every item of the session, the core packages' tests too.
 """
 
 import os

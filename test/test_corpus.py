@@ -19,8 +19,9 @@ import corpus  # noqa: E402
 #: Seeds of the slice: two of four consecutive draws of the benchmark's (seed 2026 on), as they
 #: come: a PID record logged from the step at 10 dB (2030) and a P record logged before it,
 #: noise-free (2031).  The other two (2029: P, 20 dB; 2032: PID from the step, 20 dB) took 35 s
-#: and 18 s of CI; they are in the benchmark with the 236 others.
-SLICE = (2030, 2031)
+#: and 18 s of CI; they are in the benchmark with the 236 others.  2030 (22 s) runs with
+#: FRACID_SLOW=1 only, to keep the suite within the CI's time.
+SLICE = (pytest.param(2030, marks=pytest.mark.slow), 2031)
 
 
 @pytest.mark.parametrize('seed', SLICE)

@@ -183,6 +183,7 @@ def test_the_steady_levels_of_the_g1_record_are_static_equations_of_the_true_gai
     assert weight[0] == pytest.approx(0.25 ** 2 * 270)
 
 
+@pytest.mark.slow   # about 40 s: FRACID_SLOW=1 (the sample TRMS bag's fit runs in test_offline_bags)
 def test_the_trms_static_gains_match_the_simulators_linearisation():
     # The shipped TRMS experiment (settle, probe steps, small relays): without the static
     # equations of its two steady levels both yaw paths came out with the wrong sign.

@@ -102,6 +102,7 @@ def test_collinear_inputs_into_paths_of_the_same_dynamics_are_not_ok():
     assert result.reasons[0].startswith('u1 and u2 move together over the window (corr 1.0000)')
 
 
+@pytest.mark.slow   # about 40 s: FRACID_SLOW=1 (benchmarks/band_calibration.py measures it over 40 seeds)
 def test_the_band_holds_the_true_response_at_the_phase_crossover_under_noise_in_the_loops(truth):
     clean = g1_record()
     win = (clean.t >= clean.t0) & (clean.t < clean.t0 + 128.0)
