@@ -121,7 +121,8 @@ def noise_floor(record_y: np.ndarray, t: np.ndarray | None = None) -> np.ndarray
     Why k = 4 and the stamps: the second difference (k = 2) took the oscillation of noise-free
     records for noise (a sine at 40 samples a period: 1 % of its RMS, with k = 4 0.01 %;
     measured on noise-free corpus records: 0.35-0.78 % of the window's RMS, with k = 4
-    0.01-0.04 %; on white noise at 20 and 30 dB both within 10 % of the true level), and on
+    0.01-0.04 %; on white noise at 20 and 30 dB, 17 of 20 outputs within 10 % of the true
+    level against 16 with k = 2, the worst 31 % high against 50 %), and on
     stamps jittering by 20 % the plain difference of the samples leaves a first-order term
     :math:`(h_1 - h_2) \dot y` (0.80 % where the uniform twin of the record gave 0.23 %).  A
     response with content near the Nyquist frequency (a loop oscillating at a few samples a
