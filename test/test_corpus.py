@@ -70,3 +70,21 @@ def test_an_output_whose_paths_differ_in_structure_is_searched_as_the_mixture():
     errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
     assert max(errors.values()) <= 1.0, errors
     assert not result.ok and any(r.startswith('g12: the frequency response is uncertain') for r in result.reasons)
+
+
+def test_a_record_whose_window_cannot_determine_the_model_keeps_the_record_fit_and_refuses_it():
+    # Corpus record 2111 (20 dB in the loops, PI loops logged before staggered steps): over the
+    # relay window u1 and u2 move together (corr -0.997), so the window fit of y1 explains the
+    # window best with g11 and g12 69 % off, and the record fit, within 2 % of the truth,
+    # explains it 105 times worse: the parts disagree.  The window alone determines nothing (its
+    # bands exceed 10 %), so the model is the record's, refused for the disagreement.
+    spec, columns, info = corpus.draw_case(2111)
+    from fracid_ros.core.identification import identify
+    from fracid_ros.core.metrics import frequency_error
+    result = identify(corpus.to_record(columns), window=info['window'])
+    y1 = result.strategy['y1']
+    assert y1['chosen'] == 'record' and not y1['agreement']['agree'], y1
+    assert 'the window alone does not determine the model' in y1['why']
+    assert not result.ok and any(r.startswith("y1: the record's parts disagree") for r in result.reasons)
+    errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
+    assert max(errors.values()) <= 5.0, errors

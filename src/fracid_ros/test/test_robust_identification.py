@@ -37,15 +37,32 @@ def test_a_window_that_is_not_a_power_of_two_samples_is_fitted_as_it_is(truth):
 def test_a_record_that_begins_at_the_step_is_not_taken_for_a_rest(truth):
     # The first sample carries the step; the inputs hold still for four samples only because the
     # plant's dead time holds the outputs.  Taking them for a rest gave g11 a gain of -0.96.
+    # The record is fitted as from a rest just before its first sample, the inputs there free.
     record = g1_record(setpoint={'step_time': 0.0, 'step_delay': (0.0, 0.0)})
     result = identify(record)
     assert any('does not start at rest' in n for n in result.notes)
-    assert {s['chosen'] for s in result.strategy.values()} == {'window'}
-    assert result.ok and worst_error(result, truth('G1')) < 0.1
+    assert any('as from a rest just before its first sample' in n for n in result.notes)
+    assert {s['chosen'] for s in result.strategy.values()} == {'record'}
+    assert result.ok and worst_error(result, truth('G1')) < 0.01
     # Told the state before the record, the whole record is fitted from its first sample.
     told = identify(record, rest_before=(0.0, 0.0, 0.0, 0.0))
     assert {s['chosen'] for s in told.strategy.values()} == {'record'}
     assert told.ok and worst_error(told, truth('G1')) < 0.01
+
+
+@pytest.mark.parametrize('late', [8.0, 40.0])
+def test_a_record_logged_in_the_transient_is_not_fitted_as_from_a_rest(truth, late):
+    # Logging began 8 or 40 s after the step, the outputs still moving: no input step at the
+    # first sample holds that free response, and the model is the relay window's (2.4 % off at
+    # 8 s, whose static gains the window sees less well than the record from a rest).
+    record = g1_record(setpoint={'step_time': 0.0, 'step_delay': (0.0, 0.0)})
+    keep = record.t >= record.t[0] + late
+    cut = Record.from_arrays(record.t[keep], record.u[keep, 0], record.u[keep, 1], record.y[keep, 0],
+                             record.y[keep, 1], t0=record.t0)
+    result = identify(cut)
+    assert {s['chosen'] for s in result.strategy.values()} == {'window'}
+    assert any('it does not start at rest (logging began in a transient)' in n for n in result.notes)
+    assert result.ok and worst_error(result, truth('G1')) < 0.05
 
 
 def test_parts_of_the_record_that_disagree_leave_the_window_fit_and_say_so(truth):

@@ -623,7 +623,8 @@ def _agreement(record_fit: _Candidate, window_fit: _Candidate) -> dict:
             'window_relay_fit_percent': float(window_fit.stats['relay_fit_percent'])}
 
 
-def _choose(fitted: dict, i: int, options, tau_box, delay_box) -> tuple[_Candidate, dict, list]:
+def _choose(fitted: dict, i: int, noise_rms: float, options: IdentificationOptions,
+            block_width: float) -> tuple[_Candidate, dict, list]:
     """Choose the record's or the window's fit for output i: (candidate, strategy, notes)."""
     label = f'y{i + 1}'
     notes = []
@@ -635,6 +636,12 @@ def _choose(fitted: dict, i: int, options, tau_box, delay_box) -> tuple[_Candida
         closest = min(whole.values(), key=lambda c: c.stats['relay_cost'])
         check = _agreement(closest, w_best)
         strategy['agreement'] = check
+        unrested = _not_from_rest(r_best, w_best, noise_rms)
+        if unrested:
+            strategy['chosen'] = 'window'
+            strategy['why'] = 'the record is not explained from a rest just before its first sample'
+            notes.append(f'{label}: {unrested}; the model is the relay window\'s')
+            return w_best, strategy, notes
         if check['agree']:
             strategy['chosen'] = 'record'
             strategy['why'] = 'the record fit explains the relay window as well as its own fit does'
@@ -644,10 +651,22 @@ def _choose(fitted: dict, i: int, options, tau_box, delay_box) -> tuple[_Candida
             # longer than half a window) it fits with wrong models (measured on a noise-free
             # corpus record: g21 102 % off, its relay window explained to 98.5 %, its bands under
             # 10 %).  Its fit seeds the record's; the record's is the model, judged by the
-            # verdict with this disagreement (`_unknown_past_disagrees`).
+            # verdict with this disagreement (`_parts_disagree`).
             strategy['chosen'] = 'record'
             strategy['why'] = ('the inputs before the record are unknown: the window fit (its own past unknown, '
                                'half a window long) only seeds the record fit')
+            return r_best, strategy, notes
+        if _uncertain(w_best, i, options, block_width):
+            # The relay window alone does not determine the model (inputs that move nearly
+            # together over it, a static gain it hardly sees): its fit is refused whatever it
+            # explains, and a better fit of it is no evidence against the record's model (on
+            # corpus records at 20 dB with coloured noise the record fit, in the true valley,
+            # explained the window 1.7-2.0 times worse than a window fit 85-95 % off).  The
+            # record's model is kept and refused for the disagreement (`_parts_disagree`).
+            strategy['chosen'] = 'record'
+            strategy['why'] = (f'the record fit explains the relay window {check["cost_ratio"]:.3g} times worse than '
+                               f'the window fit (allowed {check["allowed_ratio"]:.3g}), but the window alone does '
+                               f'not determine the model (a band wider than {100 * UNCERTAINTY_LIMIT:.0f} %)')
             return r_best, strategy, notes
         strategy['chosen'] = 'window'
         strategy['why'] = (f'the record fit explains the relay window {check["cost_ratio"]:.3g} times worse than the '
@@ -666,22 +685,64 @@ def _choose(fitted: dict, i: int, options, tau_box, delay_box) -> tuple[_Candida
     return _best(window), strategy, notes
 
 
+def _not_from_rest(candidate: _Candidate, window: _Candidate, noise_rms: float) -> str | None:
+    """
+    Why a record fitted as from a rest just before its first sample is not (Problem.rest_assumed), or None.
+
+    Under that rest the model explains the record before the relay window as closely as the
+    window: its residual there, RMS, is within three times the evaluation's precision or
+    :data:`NOISE_MARGIN` times the noise.  The noise is the lesser of the noise floor and the
+    relay window's residual in the window's own fit: the floor, from differences of the samples,
+    also reads the response to inputs that switch at every sample (on a noise-free G1 record
+    1e5 times the window fit's residual, on a corpus record at 20 dB 29 times the noise it was
+    built with), and this fit's own residual is what a wrong rest makes worse.  Logging that
+    began in a transient leaves the transient's free response, which no input step at the
+    first sample holds, beyond that; under noise much of it passes (BENCHMARKS.md section 8,
+    "Records that begin at the step").
+    """
+    if not candidate.data.rest_assumed:
+        return None
+    problem, stats = candidate.problem, candidate.stats
+    n = problem.blocks
+    before = problem.weights[:n] > 0
+    before[candidate.data.relay_rows] = False
+    if not before.any():
+        return None
+    rms = float(np.sqrt(np.mean((problem.target[:n] - stats['yhat'][:n])[before] ** 2)))
+    noise = min(noise_rms, window.stats['relay_rms'])
+    allowed = max(EXACT_MARGIN * stats['precision'], NOISE_MARGIN * noise)
+    if rms <= allowed:
+        return None
+    return (f'the record from a rest just before its first sample leaves {rms:.3g} (RMS) before the relay window, '
+            f'more than the {allowed:.3g} the noise and the precision allow: it does not start at rest (logging '
+            f'began in a transient)')
+
+
 def _unknown_past(candidate: _Candidate) -> bool:
     """Whether the candidate's data start from an unknown past (input steps before a segment)."""
     return any(seg.past for seg in candidate.data.segments)
 
 
-def _unknown_past_disagrees(chosen: _Candidate, fitted: dict, label: str) -> str | None:
+def _parts_disagree(chosen: _Candidate, fitted: dict, label: str, kept_despite: bool) -> str | None:
     """
-    Why a model from a record with an unknown past is not ok: its record fit explains the relay
-    window worse than the window's own fit (a missed minimum, or parts that disagree), or None.
+    Why a model from the record is not ok: its record fit explains the relay window worse than
+    the window's own fit (a missed minimum, or parts that disagree), or None.  The record's model
+    is kept over the window's only where the record's past is unknown or the window alone does
+    not determine the model (`_choose`: ``kept_despite``, the disagreement it found).
     """
     window = fitted.get('window')
-    if window is None or chosen.kind != 'record' or not _unknown_past(chosen):
+    if window is None or chosen.kind != 'record' or not (kept_despite or _unknown_past(chosen)):
         return None
     check = _agreement(chosen, _best(window))
     if check['agree']:
         return None
+    if not _unknown_past(chosen):
+        return (f'{label}: the record\'s parts disagree: its model from the rest through the window explains the '
+                f'relay window with {check["record_relay_fit_percent"]:.2f} % against '
+                f'{check["window_relay_fit_percent"]:.2f} % for the window alone (cost {check["cost_ratio"]:.3g} '
+                f'times, allowed {check["allowed_ratio"]:.3g}); the window alone does not determine the model, so '
+                f'the model is the record\'s: a disturbance during the record, a missed minimum, or noise the '
+                f'window fit took up')
     return (f'{label}: the fit of the record from its unknown past explains the relay window with '
             f'{check["record_relay_fit_percent"]:.2f} % against {check["window_relay_fit_percent"]:.2f} % for the '
             f'window\'s own fit (cost {check["cost_ratio"]:.3g} times, allowed {check["allowed_ratio"]:.3g}): the '
@@ -1059,7 +1120,7 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
             fitted[kind] = _fit_structures(prep.problems[kind], i, options, tau_box, delay_box, seeds, stage_for)
             # the record fit also starts from the window fit's solutions
             seeds = {s: [c.fit['x']] for s, c in fitted[kind].items()}
-        chosen, strategy, choice_notes = _choose(fitted, i, options, tau_box, delay_box)
+        chosen, strategy, choice_notes = _choose(fitted, i, floor[i], options, h)
         chosen = _hopped(chosen, i, options, floor[i])
         chosen, strategy['mixtures_searched'] = _mixed_searched(chosen, i, options, floor[i], tau_box, delay_box,
                                                                 h, separable)
@@ -1067,7 +1128,8 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
         chosen, strategy['noise_model'] = _whitened(chosen, i, options, floor[i])
         strategy['hopped'] = bool(chosen.fit.get('hopped', False))
         strategies[label] = strategy
-        disagreement = _unknown_past_disagrees(chosen, fitted, label)
+        kept_despite = strategy['chosen'] == 'record' and not strategy.get('agreement', {}).get('agree', True)
+        disagreement = _parts_disagree(chosen, fitted, label, kept_despite)
         if disagreement:
             reasons.append(disagreement)
         notes.extend(choice_notes)

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from dataclasses import field
+from dataclasses import replace
 import math
 
 import numpy as np
@@ -86,6 +87,7 @@ class Problem:
     grid: int                    # grid steps per segment
     segments: tuple
     static: tuple | None         # (du (r, c), dy (r, c), weight (r,), segment (r,))
+    rest_assumed: bool = False   # the process taken as at rest just before the record, its levels unknown
 
     @property
     def h_fine(self) -> float:
@@ -447,6 +449,7 @@ def prepare(record: Record, options) -> Prepared:
         problems['window'] = Problem('window', h, ratio, m * ratio, (window_seg,), static)
     # -- the record problem: from the rest at the start
     rest = 0
+    assumed = False
     if options.transient != 'off':
         rest_before = getattr(options, 'rest_before', None)
         free = True
@@ -483,11 +486,28 @@ def prepare(record: Record, options) -> Prepared:
                 first, rest = lo, int(inside.sum())
                 notes.append(f'the record is fitted from its earliest steady level ({lo:.6g} s to {hi:.6g} s) as '
                              f'from a rest')
+            elif 'window' in problems and options.transient != 'on':
+                # Logging began at or after a step and the loops settled before the window.  A
+                # record that begins at the step starts from a rest it does not show: the outputs
+                # at their first sample, the inputs just before it unknown (a step of free height
+                # at the first sample).  The record from there is fitted as from that rest, and
+                # taken only where it explains the record before the window as well as the noise
+                # allows and agrees with the window's own fit (`_choose`); logging that began
+                # later in a transient fails that, and the model is the window's.  Measured on
+                # the corpus: BENCHMARKS.md section 8, "Records that begin at the step".
+                first, rest, free_input, assumed = float(t[0]), 1, True, True
+                u_rest, y_rest = record.u[0], record.y[0]
         if rest:
             problem = _record_problem(record, options, start, length, m_window, h, ratio, first, u_rest, y_rest,
                                       free, problems.get('window'), u_ss, y_ss, pre_span, free_input)
             if problem is not None:
-                problems['record'] = problem
+                problems['record'] = replace(problem, rest_assumed=assumed)
+            if assumed:
+                rest = 0
+                notes.append('the record does not start at rest: it is also fitted as from a rest just before its '
+                             'first sample (as a record that begins at the setpoint step is), the inputs before it '
+                             'fitted, and that fit is kept only where it explains the record and agrees with the '
+                             'relay window\'s own')
         elif 'window' not in problems and rest_before is None and options.transient != 'on':
             # Logging began after a step and the loops had not settled before the window: the
             # inputs before the record are unknown, and with them the free response the record
