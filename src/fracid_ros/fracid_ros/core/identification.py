@@ -656,13 +656,16 @@ def _choose(fitted: dict, i: int, noise_rms: float, options: IdentificationOptio
             strategy['why'] = ('the inputs before the record are unknown: the window fit (its own past unknown, '
                                'half a window long) only seeds the record fit')
             return r_best, strategy, notes
-        if _uncertain(w_best, i, options, block_width):
+        if not r_best.data.rest_assumed and _uncertain(w_best, i, options, block_width):
             # The relay window alone does not determine the model (inputs that move nearly
             # together over it, a static gain it hardly sees): its fit is refused whatever it
             # explains, and a better fit of it is no evidence against the record's model (on
             # corpus records at 20 dB with coloured noise the record fit, in the true valley,
             # explained the window 1.7-2.0 times worse than a window fit 85-95 % off).  The
-            # record's model is kept and refused for the disagreement (`_parts_disagree`).
+            # record's model is kept and refused for the disagreement (`_parts_disagree`).  Not
+            # a record from a rest only assumed: there the disagreement says the rest is wrong
+            # (kept, on corpus records at 20 dB logged after the step, their bands held the
+            # truth for 55 % of the elements against 67 % for the window's).
             strategy['chosen'] = 'record'
             strategy['why'] = (f'the record fit explains the relay window {check["cost_ratio"]:.3g} times worse than '
                                f'the window fit (allowed {check["allowed_ratio"]:.3g}), but the window alone does '
