@@ -660,8 +660,8 @@ def _choose(fitted: dict, i: int, noise_rms: float, options: IdentificationOptio
             # The relay window alone does not determine the model (inputs that move nearly
             # together over it, a static gain it hardly sees): its fit is refused whatever it
             # explains, and a better fit of it is no evidence against the record's model (on
-            # corpus records at 20 dB with coloured noise the record fit, in the true valley,
-            # explained the window 1.7-2.0 times worse than a window fit 85-95 % off).  The
+            # corpus records at 20 dB the record fit, in the true valley, explained the window
+            # 1.7-105 times worse than a window fit 69-95 % off: BENCHMARKS.md section 8).  The
             # record's model is kept and refused for the disagreement (`_parts_disagree`).  Not
             # a record from a rest only assumed: there the disagreement says the rest is wrong
             # (kept, on corpus records at 20 dB logged after the step, their bands held the
