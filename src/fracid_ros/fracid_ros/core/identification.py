@@ -441,6 +441,12 @@ class _Candidate:
     data: Problem
 
 
+def _fit_bic(problem: OutputProblem, data: Problem, stats: dict) -> float:
+    """BIC of a fit: its rows used, and a gain per path, the free levels and the nonlinear parameters."""
+    p = len(problem.paths) + int(data.levels.sum()) + problem.size
+    return _bic(stats['sse'], int(np.count_nonzero(problem.weights)), p)
+
+
 def _path_structures(structure: str, n: int = 2) -> tuple:
     """``'fo2'`` -> ('fo2', 'fo2'); ``'fo1/fo2'`` -> ('fo1', 'fo2'): the structures of an output's n paths."""
     parts = structure.split('/')
@@ -497,12 +503,10 @@ def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by
     label = f'y{i + 1}'
     structures = ('fo1', 'fo2') if options.structure in ('auto', 'fo2') else (options.structure,)
     wanted = ('fo1', 'fo2') if options.structure == 'auto' else (options.structure,)
-    n_used = None
     out = {}
     single = None
     for structure in structures:
         problem = _output_problem(data, i, structure, options, tau_box, delay_box)
-        n_used = int(np.count_nonzero(problem.weights))
         seeds = list(seeds_by_structure.get(structure, []))
         if structure == 'fo2' and single is not None:
             seeds = _spread(double_pole_seeds(single[1], single[0], problem, tau_box), MAX_DOUBLE_POLE_SEEDS) + seeds
@@ -519,8 +523,7 @@ def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by
         if structure not in wanted:
             continue
         problem, fit, stats = _refine_until_precise(problem, fit, i, data)
-        p = len(problem.paths) + int(data.levels.sum()) + problem.size
-        out[structure] = _Candidate(data.kind, structure, problem, fit, stats, _bic(stats['sse'], n_used, p), data)
+        out[structure] = _Candidate(data.kind, structure, problem, fit, stats, _fit_bic(problem, data, stats), data)
         exact = stats['fit_percent'] >= EXACT_FIT_PERCENT or stats['relay_rms'] <= EXACT_MARGIN * stats['precision']
         if options.structure == 'auto' and structure == 'fo1' and exact:
             # The single pole leaves nothing beyond the evaluation's own precision: the double
@@ -553,8 +556,8 @@ def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by
             x, cost, converged = refine(problem, seed[None], tolerance=1e-8)
             fit = {'x': x[0], 'cost': float(cost[0]), 'converged': bool(converged[0])}
             problem, fit, stats = _refine_until_precise(problem, fit, i, data)
-            p = n_paths + int(data.levels.sum()) + problem.size
-            out[structure] = _Candidate(data.kind, structure, problem, fit, stats, _bic(stats['sse'], n_used, p), data)
+            out[structure] = _Candidate(data.kind, structure, problem, fit, stats, _fit_bic(problem, data, stats),
+                                        data)
     return out
 
 
@@ -779,9 +782,7 @@ def _hopped(candidate: _Candidate, i: int, options: IdentificationOptions, noise
 
 def _rescored(candidate: _Candidate) -> float:
     """The candidate's BIC on its current fit (basin hopping and restarts change the fit, not the score)."""
-    n_used = int(np.count_nonzero(candidate.problem.weights))
-    p = len(candidate.problem.paths) + int(candidate.data.levels.sum()) + candidate.problem.size
-    return _bic(candidate.stats['sse'], n_used, p)
+    return _fit_bic(candidate.problem, candidate.data, candidate.stats)
 
 
 def _mixtures(candidate: _Candidate, i: int, options: IdentificationOptions) -> list:
