@@ -495,15 +495,14 @@ def prepare(record: Record, options) -> Prepared:
                 # allows and agrees with the window's own fit (`_choose`); logging that began
                 # later in a transient fails that, and the model is the window's.  Measured on
                 # the corpus: BENCHMARKS.md section 8, "Records that begin at the step".
-                first, rest, free_input, assumed = float(t[0]), 1, True, True
+                first, free_input, assumed = float(t[0]), True, True
                 u_rest, y_rest = record.u[0], record.y[0]
-        if rest:
+        if rest or assumed:
             problem = _record_problem(record, options, start, length, m_window, h, ratio, first, u_rest, y_rest,
                                       free, problems.get('window'), u_ss, y_ss, pre_span, free_input)
             if problem is not None:
                 problems['record'] = replace(problem, rest_assumed=assumed)
             if assumed:
-                rest = 0
                 notes.append('the record does not start at rest: it is also fitted as from a rest just before its '
                              'first sample (as a record that begins at the setpoint step is), the inputs before it '
                              'fitted, and that fit is kept only where it explains the record and agrees with the '
