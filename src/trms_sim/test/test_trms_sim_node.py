@@ -351,9 +351,12 @@ def test_lockstep_publishes_clock_and_a_sim_time_node_follows_it(ros_context, sp
     follower = Node('follower', context=ros_context, namespace=NS,
                     parameter_overrides=[Parameter('use_sim_time', value=True)])
     clocks, ticks = [], []
+    # This observer's queue holds the whole run: with RELIABLE's depth of 10, an executor that
+    # served it only after the run kept the last 10 clocks and failed the count below (1 run in
+    # 3 alone here), which measured the observer, not the simulator's /clock.
     follower.create_subscription(Clock, '/clock',
                                  lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec),
-                                 RELIABLE)
+                                 QoSProfile(depth=n, reliability=ReliabilityPolicy.RELIABLE))
     follower.create_timer(1.0, lambda: ticks.append(follower.get_clock().now().nanoseconds))
     with spin(ros_context, [sim, driver, follower]):
         assert wait(lambda: len(driver.states) >= n, 10.0)
