@@ -88,3 +88,35 @@ def test_a_record_whose_window_cannot_determine_the_model_keeps_the_record_fit_a
     assert not result.ok and any(r.startswith("y1: the record's parts disagree") for r in result.reasons)
     errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
     assert max(errors.values()) <= 5.0, errors
+
+
+def test_a_noise_free_record_is_refitted_on_finer_grids_while_the_grid_error_is_most_of_its_residual():
+    # Corpus record 2257 (noise-free, PI loops logged before staggered steps, fractional orders
+    # 0.9 and 1.4/0.8): on the samples' grid the scheme's error is 3.5e-5 of the signal, below
+    # the evaluation's precision target, and it is most of what the fit leaves; along g12's
+    # weakly determined directions it put g12 2 % off.  Refitted on grids 2, 4 and 8 times finer
+    # while that lowers the relay window's residual (y1 to 4 times), every element is within 0.2 % (0.11 %).
+    spec, columns, info = corpus.draw_case(2257)
+    from fracid_ros.core.identification import identify
+    from fracid_ros.core.metrics import frequency_error
+    result = identify(corpus.to_record(columns), window=info['window'])
+    errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
+    assert max(errors.values()) <= 0.2, errors
+    assert result.strategy['y1']['grid_refinement'] >= 4, result.strategy['y1']
+    assert result.ok, result.reasons
+
+
+def test_a_noise_free_record_with_jittered_stamps_is_refitted_with_its_inputs_averaged_on_finer_grids():
+    # Corpus record 2192 (noise-free, P loops, relays from rest, stamps jittering by up to 20 % of
+    # the 2.4 s period): a relay switch between grid instants enters the grid step as its
+    # average, first-order wrong in the step's width, and on eight grid steps per sample that
+    # error (2e-4 of the signal) put g21 1.4 % off.  A grid only repeating those averages
+    # cannot lower it; the record's held inputs averaged on grids 2, 4 and 8 times finer do.
+    spec, columns, info = corpus.draw_case(2192)
+    assert spec['jitter'] == 0.2
+    from fracid_ros.core.identification import identify
+    from fracid_ros.core.metrics import frequency_error
+    result = identify(corpus.to_record(columns), window=info['window'])
+    errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
+    assert max(errors.values()) <= 0.1, errors
+    assert result.strategy['y2']['grid_refinement'] == 8, result.strategy['y2']

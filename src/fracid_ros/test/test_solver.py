@@ -90,3 +90,15 @@ def test_a_start_creeping_along_a_flat_valley_stalls_after_its_window():
     # per cent above the default's minimum
     assert cost5[0] >= cost20[0] * (1 - 1e-12)
     assert cost5[0] <= cost20[0] * 1.01
+
+
+def test_a_problem_refined_with_its_own_inputs_repeated_is_the_default_refinement_and_other_shapes_are_refused():
+    problem = _long_problem(m=512)
+    x = np.concatenate(TRUE)
+    repeated = problem.refined(2, inputs=np.repeat(problem.inputs, 2, axis=-1))
+    assert repeated.m_fine == problem.refined(2).m_fine == 1024
+    np.testing.assert_array_equal(repeated.responses(0, TRUE[:1]), problem.refined(2).responses(0, TRUE[:1]))
+    assert solver._cost(repeated, x) == solver._cost(problem.refined(2), x)
+    with pytest.raises(ValueError, match=r'inputs on a grid 2 times finer must have the shape \(1, 2, 1024\); '
+                                         r'got \(1, 2, 512\)'):
+        problem.refined(2, inputs=problem.inputs)

@@ -51,6 +51,7 @@ from scipy.stats import chi2
 
 from fracid_ros.core.errors import IdentificationError
 from fracid_ros.core.haar import check_resolution
+from fracid_ros.core.preparation import inputs_on_finer_grid
 from fracid_ros.core.preparation import prepare
 from fracid_ros.core.preparation import Problem
 from fracid_ros.core.models import FractionalModel
@@ -59,6 +60,7 @@ from fracid_ros.core.problem import criterion_weights
 from fracid_ros.core.problem import OutputProblem
 from fracid_ros.core.problem import PathStructure
 from fracid_ros.core.record import Record
+from fracid_ros.core.record import STAMP_JITTER_NOTE
 from fracid_ros.core.solver import batched_levenberg_marquardt
 from fracid_ros.core.solver import double_pole_seeds
 from fracid_ros.core.solver import FINE_ITERATIONS
@@ -68,6 +70,7 @@ from fracid_ros.core.solver import refine
 from fracid_ros.core.statistics import band_frequencies
 from fracid_ros.core.statistics import band_radius
 from fracid_ros.core.statistics import band_radius_of
+from fracid_ros.core.statistics import discretisation_error
 from fracid_ros.core.statistics import gain_columns
 from fracid_ros.core.statistics import path_label
 from fracid_ros.core.statistics import EXACT_FIT_PERCENT
@@ -103,6 +106,10 @@ EXACT_MARGIN = 3.0                  # a residual within this many times the eval
 AGREEMENT_FLOOR = 1e-3              # of the window's RMS signal: below this the fits agree whatever the ratio
 PRECISION_TARGET = 5e-4             # of the window's RMS signal: the evaluation grid's own error, at most
 MAX_REFINEMENT = 4                  # times finer than the samples, at most, to get there
+GRID_SHARE = 0.25                   # of the relay window's residual RMS: a grid's change above it is refined away
+MAX_POLISH = 8                      # times finer than the samples' grid, at most, for that
+POLISH_GAIN = 0.1                   # a finer grid is kept where it lowers that residual by this share
+POLISH_FLOOR = 1e-5                 # of the window's RMS signal: a residual below it is left as it is
 MAX_GRID = 1 << 16                  # grid steps per segment, at most
 AGREEMENT_MARGIN = 0.25             # the record fit may leave this much more of the window's cost (12 % RMS)
 NOISE_MODEL_ORDER = 4               # autoregressive noise model's order, at most
@@ -590,6 +597,56 @@ def _refine_until_precise(problem: OutputProblem, fit: dict, i: int, data: Probl
         problem, factor = finer, factor * 2
         stats = output_statistics(problem, fit['x'], i, data.relay_rows)
     return problem, fit, stats
+
+
+def _grid_polished(candidate: _Candidate, i: int, record: Record) -> tuple[_Candidate, int]:
+    """
+    The chosen fit refitted on finer grids while the grid's own error is most of what it leaves.
+
+    On a noise-free record the residual is the evaluation grid's error and what the structure
+    cannot hold.  The grid's error is not averaged away, and it moves the parameters along the
+    directions the record determines least (measured on noise-free corpus records whose
+    discretisation error was 3e-5 to 8e-4 of the signal, below :data:`PRECISION_TARGET`: an
+    element 2-4 % off in e_f, within 0.1-0.9 % on grids up to 8 times finer).  While
+    :func:`~fracid_ros.core.statistics.discretisation_error` (the model's change to a grid twice
+    as fine: half the grid's error for a scheme of first order, as a held input's switch between
+    grid instants is) exceeds :data:`GRID_SHARE` of the relay window's residual, the fit is
+    refitted from its solution on a grid twice as fine, up to :data:`MAX_POLISH` times finer
+    than the data's, and the refit is kept while it lowers that residual by :data:`POLISH_GAIN`
+    at least (a residual that is not the grid's does not fall).
+    A fit that leaves less than :data:`POLISH_FLOOR` of the window's signal is left as it is:
+    its elements are well within 0.1 % (the shipped noise-free G1 and G2 records).  Where the
+    record's stamps jitter, the finer grid takes the record's held inputs averaged on it
+    (:func:`~fracid_ros.core.preparation.inputs_on_finer_grid`), and the grid's error is the
+    model's change from the one grid to the other, its inputs' share included.  Returns the
+    candidate and its grid's factor over the data's.
+    """
+    factor = max(1, candidate.problem.m_fine // max(1, candidate.data.grid))
+    jittered = record.stamp_jitter > STAMP_JITTER_NOTE
+    while True:
+        stats = candidate.stats
+        if (stats['relay_rms'] <= POLISH_FLOOR * stats['relay_signal_rms']
+                or factor * 2 > MAX_POLISH or candidate.problem.m_fine * 2 > MAX_GRID):
+            return candidate, factor
+        problem = candidate.problem
+        if jittered:
+            averaged = inputs_on_finer_grid(record, candidate.data, 2 * factor)
+            paths = [problem.tied.get(j, j) for j in range(len(problem.paths))]   # a pair's second part: its input
+            finer = problem.refined(2, inputs=averaged[:, paths])
+            grid_error = discretisation_error(problem, candidate.fit['x'], stats['gains'], finer)
+        else:
+            finer, grid_error = problem.refined(2), stats['grid_error']
+        if grid_error <= GRID_SHARE * stats['relay_rms']:
+            return candidate, factor
+        x, cost, converged = batched_levenberg_marquardt(finer, candidate.fit['x'][None], iterations=FINE_ITERATIONS,
+                                                         tolerance=1e-8)
+        finer.evaluations += candidate.problem.evaluations
+        refit = {**candidate.fit, 'x': x[0], 'cost': float(cost[0]), 'converged': bool(converged[0])}
+        fresh = output_statistics(finer, refit['x'], i, candidate.data.relay_rows)
+        if not fresh['relay_rms'] < (1.0 - POLISH_GAIN) * stats['relay_rms']:
+            return candidate, factor
+        candidate = replace(candidate, problem=finer, fit=refit, stats=fresh)
+        factor *= 2
 
 
 def _best(candidates: dict) -> _Candidate:
@@ -1130,6 +1187,7 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
                                                                 h, separable)
         chosen, strategy['restarts'] = _restarted(chosen, i, options, floor[i])
         chosen, strategy['noise_model'] = _whitened(chosen, i, options, floor[i])
+        chosen, strategy['grid_refinement'] = _grid_polished(chosen, i, record)
         strategy['hopped'] = bool(chosen.fit.get('hopped', False))
         strategies[label] = strategy
         kept_despite = strategy['chosen'] == 'record' and not strategy.get('agreement', {}).get('agree', True)

@@ -157,6 +157,17 @@ def _segment(record: Record, kind: str, start: float, length: float, grid: int, 
                    free_level, free_input or bool(past), tuple(past))
 
 
+def inputs_on_finer_grid(record: Record, data: Problem, factor: int) -> np.ndarray:
+    """
+    The held inputs of ``data``'s segments averaged exactly over a grid ``factor`` times finer,
+    (S, c, grid factor): where stamps jitter, a switch between grid instants enters each grid
+    step as its average, so a finer grid holds it more exactly (repeating the averages does not).
+    """
+    h_fine = data.h_fine / factor
+    return np.stack([zoh_block_averages(record.t, record.u - seg.u_ref, seg.start, h_fine, data.grid * factor).T
+                     for seg in data.segments])
+
+
 def noise_scale(values: np.ndarray) -> np.ndarray:
     """Robust sample-to-sample noise standard deviation per column (median absolute difference)."""
     if len(values) < 3:

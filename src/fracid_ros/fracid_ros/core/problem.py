@@ -828,9 +828,16 @@ class OutputProblem:
         return OutputProblem(rows_up, self.inputs, self.h, self.paths, self.static, self.levels, self.steps,
                              self.whitening, self.tied, self.leads, self.decays)
 
-    def refined(self, factor: int) -> 'OutputProblem':
-        """The same problem on a grid ``factor`` times finer: the held inputs repeated, the same rows."""
-        inputs = np.repeat(self.inputs, factor, axis=-1)
+    def refined(self, factor: int, inputs: np.ndarray | None = None) -> 'OutputProblem':
+        """
+        The same problem on a grid ``factor`` times finer, the same rows: the held inputs repeated,
+        or ``inputs`` (S, paths, grid factor), the record's held inputs averaged on the finer grid.
+        """
+        if inputs is None:
+            inputs = np.repeat(self.inputs, factor, axis=-1)
+        elif inputs.shape != self.inputs.shape[:-1] + (self.inputs.shape[-1] * factor,):
+            raise ValueError(f'inputs on a grid {factor} times finer must have the shape '
+                             f'{self.inputs.shape[:-1] + (self.inputs.shape[-1] * factor,)}; got {inputs.shape}')
         return OutputProblem(self.rows, inputs, self.h / factor, self.paths, self.static, self.levels, self.steps,
                              self.whitening, self.tied, self.leads, self.decays)
 

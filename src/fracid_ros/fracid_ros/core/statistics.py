@@ -261,7 +261,8 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
         cond = float(np.linalg.cond(a / scale)) if np.all(np.isfinite(a)) else math.inf
     except np.linalg.LinAlgError:
         cond = math.inf
-    precision = max(RESIDUAL_FLOOR * rms_relay, discretisation_error(problem, x, k))
+    grid_error = discretisation_error(problem, x, k)
+    precision = max(RESIDUAL_FLOOR * rms_relay, grid_error)
     floor = precision
     relay_rms = float(np.sqrt(np.mean(relay_resid ** 2))) if relay_resid.size else 0.0
     white = (float(noise_floor(y_relay[:, None], problem.rows.time[relay_rows][relay_mask])[0])
@@ -320,7 +321,7 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
         'relay_signal_rms': rms_relay, 'e_t': e_t, 'cost': cost, 'sse': sse, 'params': thetas,
         'jac_names': names, 'whiteness': (lb_q, lb_limit), 'n_eff': n_eff, 'bandwidth': lags,
         'relay_cost': float(np.sum((w[relay_rows][relay_mask] * relay_resid) ** 2)),
-        'relay_rows_used': int(relay_mask.sum()), 'precision': precision, 'systematic': floor, 'columns': q,
+        'relay_rows_used': int(relay_mask.sum()), 'precision': precision, 'grid_error': grid_error, 'systematic': floor, 'columns': q,
         'input_levels': tuple(c[1:] for c in per_path),
     }
 
@@ -346,16 +347,17 @@ def path_label(problem: OutputProblem, output_index: int, j: int) -> str:
     return f'g{output_index + 1}{leader + 1}.{part}'
 
 
-def discretisation_error(problem: OutputProblem, x: np.ndarray, gains: np.ndarray) -> float:
+def discretisation_error(problem: OutputProblem, x: np.ndarray, gains: np.ndarray,
+                         fine: OutputProblem | None = None) -> float:
     """
     RMS error of the model's samples that the evaluation grid itself causes, estimated at ``x``.
 
-    The same model on a grid twice as fine (the held inputs exactly as before) differs from it by
-    about :math:`1 - 2^{-p}` of the grid's own error, with the scheme's order :math:`p` between 1
-    and 2 for fractional orders: the difference is the estimate.
+    The same model on a grid twice as fine (``fine``; by default the held inputs exactly as
+    before) differs from it by about :math:`1 - 2^{-p}` of the grid's own error, with the
+    scheme's order :math:`p` between 1 and 2 for fractional orders: the difference is the estimate.
     """
     thetas = problem.split(x)
-    fine = problem.refined(2)
+    fine = problem.refined(2) if fine is None else fine
     n = len(problem.rows)
     here = gains[0] * problem.responses(0, thetas[0])[0][:n]
     finer = gains[0] * fine.responses(0, thetas[0])[0][:n]
