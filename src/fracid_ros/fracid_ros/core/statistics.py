@@ -321,7 +321,8 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
         'relay_signal_rms': rms_relay, 'e_t': e_t, 'cost': cost, 'sse': sse, 'params': thetas,
         'jac_names': names, 'whiteness': (lb_q, lb_limit), 'n_eff': n_eff, 'bandwidth': lags,
         'relay_cost': float(np.sum((w[relay_rows][relay_mask] * relay_resid) ** 2)),
-        'relay_rows_used': int(relay_mask.sum()), 'precision': precision, 'grid_error': grid_error, 'systematic': floor, 'columns': q,
+        'relay_rows_used': int(relay_mask.sum()), 'precision': precision, 'grid_error': grid_error,
+        'systematic': floor, 'columns': q,
         'input_levels': tuple(c[1:] for c in per_path),
     }
 
