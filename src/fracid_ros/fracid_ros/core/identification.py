@@ -589,14 +589,18 @@ def _refine_until_precise(problem: OutputProblem, fit: dict, i: int, data: Probl
     while (stats['precision'] > PRECISION_TARGET * stats['relay_signal_rms'] and factor < MAX_REFINEMENT
            and problem.m_fine * 2 <= MAX_GRID):
         finer = problem.refined(2)
-        x, cost, converged = batched_levenberg_marquardt(finer, fit['x'][None], iterations=FINE_ITERATIONS,
-                                                         tolerance=1e-8)
-        finer.evaluations += problem.evaluations
-        fit = {'x': x[0], 'cost': float(cost[0]), 'converged': bool(converged[0]),
-               'start_costs': fit.get('start_costs')}
+        refit, stats = _refit(finer, problem, fit['x'], i, data)
+        fit = {**refit, 'start_costs': fit.get('start_costs')}
         problem, factor = finer, factor * 2
-        stats = output_statistics(problem, fit['x'], i, data.relay_rows)
     return problem, fit, stats
+
+
+def _refit(finer: OutputProblem, problem: OutputProblem, x: np.ndarray, i: int, data: Problem) -> tuple:
+    """The fit refitted from ``x`` on ``finer`` (``problem`` on a finer grid): its figures and statistics there."""
+    xs, cost, converged = batched_levenberg_marquardt(finer, x[None], iterations=FINE_ITERATIONS, tolerance=1e-8)
+    finer.evaluations += problem.evaluations
+    fit = {'x': xs[0], 'cost': float(cost[0]), 'converged': bool(converged[0])}
+    return fit, output_statistics(finer, fit['x'], i, data.relay_rows)
 
 
 def _grid_polished(candidate: _Candidate, i: int, record: Record) -> tuple[_Candidate, int]:
@@ -638,14 +642,10 @@ def _grid_polished(candidate: _Candidate, i: int, record: Record) -> tuple[_Cand
             finer, grid_error = problem.refined(2), stats['grid_error']
         if grid_error <= GRID_SHARE * stats['relay_rms']:
             return candidate, factor
-        x, cost, converged = batched_levenberg_marquardt(finer, candidate.fit['x'][None], iterations=FINE_ITERATIONS,
-                                                         tolerance=1e-8)
-        finer.evaluations += candidate.problem.evaluations
-        refit = {**candidate.fit, 'x': x[0], 'cost': float(cost[0]), 'converged': bool(converged[0])}
-        fresh = output_statistics(finer, refit['x'], i, candidate.data.relay_rows)
+        refit, fresh = _refit(finer, problem, candidate.fit['x'], i, candidate.data)
         if not fresh['relay_rms'] < (1.0 - POLISH_GAIN) * stats['relay_rms']:
             return candidate, factor
-        candidate = replace(candidate, problem=finer, fit=refit, stats=fresh)
+        candidate = replace(candidate, problem=finer, fit={**candidate.fit, **refit}, stats=fresh)
         factor *= 2
 
 
