@@ -102,6 +102,34 @@ def test_jittered_stamps_are_fitted_from_the_actual_stamps(truth):
     assert result.ok and worst_error(result, truth('G1')) < 1.0
 
 
+def test_the_held_inputs_of_jittered_stamps_are_averaged_exactly_on_a_finer_grid():
+    # A held input's average over a grid step is exact, so each pair of steps of the grid twice
+    # as fine averages to the step they halve; and a step with a switch inside it holds the two
+    # values for the times each lasts there.
+    from fracid_ros.core.identification import IdentificationOptions
+    from fracid_ros.core.preparation import inputs_on_finer_grid
+    from fracid_ros.core.preparation import prepare
+    record = g1_record()
+    rng = np.random.default_rng(11)
+    t = record.t + rng.uniform(-0.2, 0.2, record.t.size) * 0.25
+    t[0] = record.t[0]
+    jittered = Record.from_arrays(t, record.u[:, 0], record.u[:, 1], record.y[:, 0], record.y[:, 1], t0=record.t0)
+    data = prepare(jittered, IdentificationOptions()).problems['window']
+    assert data.ratio == 8
+    np.testing.assert_array_equal(inputs_on_finer_grid(jittered, data, 1), data.inputs_fine)
+    finer = inputs_on_finer_grid(jittered, data, 2)
+    assert finer.shape == data.inputs_fine.shape[:-1] + (2 * data.grid,)
+    np.testing.assert_allclose(0.5 * (finer[..., 0::2] + finer[..., 1::2]), data.inputs_fine, rtol=0, atol=1e-12)
+    (segment,) = data.segments
+    h = data.h_fine / 2
+    k = int(np.flatnonzero(np.diff(jittered.u[:, 0]) != 0)[-1]) + 1     # the last switch of u1
+    switch = jittered.t[k]
+    step = int((switch - segment.start) // h)
+    share = (switch - segment.start) / h - step                         # of that step before the switch
+    before, after = jittered.u[k - 1, 0] - segment.u_ref[0], jittered.u[k, 0] - segment.u_ref[0]
+    assert finer[0, 0, step] == pytest.approx(share * before + (1 - share) * after, abs=1e-12)
+
+
 def test_collinear_inputs_into_paths_of_the_same_dynamics_are_not_ok():
     # G2's g11 and g12 share their dynamics (both e^-s / (s + 1)^2): with u2 = u1 / 2 the record
     # holds only g11 + g12 / 2 on y1, and no fit can split it.  Where the paths differ (G1's in
