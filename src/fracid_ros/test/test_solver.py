@@ -102,3 +102,78 @@ def test_a_problem_refined_with_its_own_inputs_repeated_is_the_default_refinemen
     with pytest.raises(ValueError, match=r'inputs on a grid 2 times finer must have the shape \(1, 2, 1024\); '
                                          r'got \(1, 2, 512\)'):
         problem.refined(2, inputs=problem.inputs)
+
+
+def test_trial_steps_evaluated_without_derivatives_give_the_same_iterates(monkeypatch):
+    # A trial's Jacobian is used only where its step is taken.  On a long batch whose steps are
+    # mostly refused the trials' residuals are evaluated alone and the Jacobians at the steps
+    # taken: the residuals are those of the full evaluation to the bit, so are the iterates.
+    problem = _long_problem(m=2048, h=0.02, noise=0.05)
+    rng = np.random.default_rng(5)
+    span = problem.upper() - problem.lower()
+    starts = np.clip(np.concatenate(TRUE) + 0.2 * span * rng.uniform(-1.0, 1.0, (6, 6)),
+                     problem.lower(), problem.upper())
+    r_full, _ = solver._residuals_and_jacobian(problem, starts)
+    np.testing.assert_array_equal(solver._residuals(problem, starts), r_full)
+    calls = {'residuals': 0}
+    residuals = solver._residuals
+
+    def counted(p, x):
+        calls['residuals'] += 1
+        return residuals(p, x)
+    monkeypatch.setattr(solver, '_residuals', counted)
+    results = {}
+    for points, acceptance in ((10 ** 12, 0.0), (1, 1.1)):       # never; always once a trial is seen
+        monkeypatch.setattr(solver, 'LAZY_JACOBIAN_POINTS', points)
+        monkeypatch.setattr(solver, 'LAZY_ACCEPTANCE', acceptance)
+        results[points] = solver.batched_levenberg_marquardt(problem, starts, iterations=60, tolerance=1e-10)
+        if points == 1:
+            assert calls['residuals'] > 10
+        else:
+            assert calls['residuals'] == 0
+    (x_full, c_full, v_full), (x_lazy, c_lazy, v_lazy) = results[10 ** 12], results[1]
+    np.testing.assert_allclose(x_lazy, x_full, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(c_lazy, c_full, rtol=1e-9)
+    np.testing.assert_array_equal(v_lazy, v_full)
+
+
+def test_the_starts_kept_after_ten_iterations_are_ranked_on_a_coarser_grid():
+    # On a long grid the local fit's first ten iterations of every start run on the ladder's
+    # coarsest grid, and only the best FINE_KEEP go on, from where they were, on the full grid.
+    problem = _long_problem()
+    x = np.concatenate(TRUE)
+    span = problem.upper() - problem.lower()
+    near = x + 0.02 * span * np.sign(np.arange(6) % 2 - 0.5)
+    far = np.clip(x + 0.45 * span * np.array([1, -1, 1, -1, 1, -1]), problem.lower(), problem.upper())
+    other = np.clip(x - 0.35 * span, problem.lower(), problem.upper())
+    starts = np.array([far, near, other, x])
+    kept = solver._ranked_starts(problem, starts, 2)
+    # the truth and the start next to it, unchanged and in their order
+    np.testing.assert_array_equal(kept, starts[[1, 3]])
+    assert problem.evaluations > 0                  # the coarse grid's count, added to the problem's
+    # a short grid, or as few starts as are kept: all of them, as they were
+    short = _long_problem(m=2048)
+    assert solver._ranked_starts(short, starts, 2) is starts
+    pair = starts[:2]
+    assert solver._ranked_starts(problem, pair, 2) is pair
+
+
+def test_the_columns_are_laid_out_row_innermost_and_projected_through_views():
+    # Criterion rows gathered with an index array come out with the row axis outermost in memory,
+    # and every product over them then strides across the batch (an einsum over the TRMS's
+    # derivatives took 30 times as long).  They are gathered row-innermost, and a segment's
+    # contiguous rows are projected through a slice: the same numbers, to rounding (a product
+    # over strided rows sums in another order).
+    problem = _long_problem(m=1024, h=0.05)
+    theta = np.repeat(TRUE[:1], 3, axis=0)
+    y, dy = problem.columns_and_derivatives(0, theta)
+    assert y.flags['C_CONTIGUOUS'] and dy.flags['C_CONTIGUOUS']
+    assert problem.columns(0, theta).flags['C_CONTIGUOUS']
+    members, _, _ = problem._level_rows[0]
+    assert members == slice(0, 1024)
+    a = problem.weights * y
+    by_index = a.copy()
+    d, norm = problem._level_rows[0][1:]
+    index = np.arange(1024)
+    by_index[..., index] -= (by_index[..., index] @ d / norm)[..., None] * d
+    np.testing.assert_allclose(problem.project(a.copy()), by_index, rtol=0, atol=1e-14)

@@ -270,6 +270,24 @@ class SampleRows:
         return SampleRows(self.segment[keep], self.time[keep], self.value[keep], self.weight[keep])
 
 
+def _index(members: np.ndarray):
+    """``members`` (sorted row indices) as a slice where they are a contiguous run, else unchanged.
+
+    ``a[..., index]`` with an index array copies the rows with the indexed axis outermost in
+    memory; everything computed from it then strides across the batch (measured: an einsum over
+    such columns 30 times slower).  A slice is a view of the same rows (a product over them sums
+    in another order than over the strided copy: the same to rounding).
+    """
+    if len(members) and members[-1] - members[0] == len(members) - 1:
+        return slice(int(members[0]), int(members[-1]) + 1)
+    return members
+
+
+def _gather(a: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``a[..., index]``, C-contiguous (the last axis innermost, as :func:`_index` explains)."""
+    return np.take(a, index, axis=-1)
+
+
 class OutputProblem:
     r"""
     Weighted least-squares problem of one output with its n paths (eqs. 32-34) on its samples.
@@ -309,6 +327,7 @@ class OutputProblem:
         segments, _, grid = inputs_fine.shape
         self.rows = rows
         self._i0, self._i1, self._frac, inside = rows.gather(h_fine, grid)
+        self._on_grid = not np.any(self._frac)        # every row at a grid instant: no interpolation
         target = rows.value
         weights = rows.weight * inside
         groups = rows.segment.copy()
@@ -359,7 +378,7 @@ class OutputProblem:
             d = self._filter((groups == g) * self.weights)[members]
             norm = float(d @ d)
             if norm > 0:
-                self._level_rows.append((members, d, norm))
+                self._level_rows.append((_index(members), d, norm))
         self.decays = tuple(tuple(float(v) for v in seg) for seg in decays) if decays is not None else ((),) * segments
         self._decay_rows = []
         for g, times in enumerate(self.decays):
@@ -373,7 +392,7 @@ class OutputProblem:
             basis, r = np.linalg.qr(self.project(cols)[:, members].T)
             keep = np.abs(np.diag(r)) > 1e-9 * max(float(np.abs(np.diag(r)).max()), 1e-300)
             if keep.any():
-                self._decay_rows.append((members, basis[:, keep]))
+                self._decay_rows.append((_index(members), basis[:, keep]))
         self.wy = self.project(self._filter(self.weights * self.target))
 
     def _filter(self, a: np.ndarray) -> np.ndarray:
@@ -395,8 +414,13 @@ class OutputProblem:
             return a
         out = a.copy()
         for order in self._ordered:
+            run = _index(order)
             for lag, coef in enumerate(self.whitening, start=1):
-                if len(order) > lag:
+                if len(order) <= lag:
+                    continue
+                if isinstance(run, slice):          # rows in time order already: views (_index)
+                    out[..., run.start + lag:run.stop] -= coef * a[..., run.start:run.stop - lag]
+                else:
                     out[..., order[lag:]] -= coef * a[..., order[:-lag]]
         out[..., len(self.rows):] *= abs(1.0 - float(np.sum(self.whitening)))
         out[..., :len(self._used)] *= self._used
@@ -432,7 +456,8 @@ class OutputProblem:
         # (..., S, grid) samples at the grid's ends -> (..., rows [+ static rows]) criterion rows
         lead = z.shape[:-2]
         flat = np.concatenate([np.zeros(lead + (self.segments, 1)), z], axis=-1).reshape(lead + (-1,))
-        y = (1.0 - self._frac) * flat[..., self._i0] + self._frac * flat[..., self._i1]
+        y = (_gather(flat, self._i0) if self._on_grid
+             else (1.0 - self._frac) * _gather(flat, self._i0) + self._frac * _gather(flat, self._i1))
         if self.static is None:
             return y
         rows = len(self.static[1])
@@ -466,7 +491,8 @@ class OutputProblem:
                 z[..., k, seg, 0] = cumulative[..., shift - 1]
         lead2 = lead + (q,)
         flat = z.reshape(lead2 + (-1,))
-        y = (1.0 - self._frac) * flat[..., self._i0] + self._frac * flat[..., self._i1]
+        y = (_gather(flat, self._i0) if self._on_grid
+             else (1.0 - self._frac) * _gather(flat, self._i0) + self._frac * _gather(flat, self._i1))
         if self.static is None:
             return y
         seg = self.static[3]

@@ -90,6 +90,17 @@ def _residuals_and_jacobian(problem: OutputProblem, x: np.ndarray) -> tuple:
     return res, jac
 
 
+def _residuals(problem: OutputProblem, x: np.ndarray) -> np.ndarray:
+    """
+    The projected residuals of :func:`_residuals_and_jacobian` alone, to the bit: a trial step's
+    cost, for which the derivatives (three quarters of an evaluation on a long grid) are not needed.
+    """
+    parts = problem.split(x)
+    with np.errstate(over='ignore', invalid='ignore'):
+        a = problem.weighted(np.concatenate([problem.columns(j, part) for j, part in enumerate(parts)], axis=1))
+        return problem.linear_fit(a)[1]
+
+
 def _solve_batch_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Solve a batch of small systems with several right-hand sides; least squares where singular."""
     try:
@@ -111,7 +122,9 @@ def batched_levenberg_marquardt(problem: OutputProblem, starts: np.ndarray, iter
     by more than ``tolerance`` of its range, when the residual is at rounding level, or when no
     damping gives a descent (a local minimum, possibly on the box).  Starts far worse than the
     best are dropped after a few iterations, and with ``keep`` only that many of the best go on
-    after ten: only the best one is used.  A start whose cost falls by less than
+    after :data:`KEEP_AFTER`: only the best one is used.  A trial step's Jacobian is evaluated
+    with it, or, on a long batch whose steps are mostly refused, only once the step is taken
+    (:data:`LAZY_JACOBIAN_POINTS`, :data:`LAZY_ACCEPTANCE`).  A start whose cost falls by less than
     :data:`STALL_GAIN` per :data:`STALL_ITERATIONS` iterations (checked every ``stall``
     iterations, from ``2 stall`` on; default :data:`STALL_ITERATIONS`) has stalled.
 
@@ -136,6 +149,7 @@ def batched_levenberg_marquardt(problem: OutputProblem, starts: np.ndarray, iter
     window_cost = cost.copy()
     stall = stall or STALL_ITERATIONS
     stall_gain = STALL_GAIN * stall / STALL_ITERATIONS      # the same rate of decrease per iteration
+    tried = taken_steps = 0                                 # trial steps, and those taken
     for it in range(iterations):
         done = active & (cost <= floor)
         if it >= 2 * stall and it % stall == 0:
@@ -152,7 +166,7 @@ def batched_levenberg_marquardt(problem: OutputProblem, starts: np.ndarray, iter
         if it >= 6:
             hopeless = active & (cost > 100.0 * cost.min())
             active &= ~hopeless
-        if keep is not None and it == 10:
+        if keep is not None and it == KEEP_AFTER:
             active &= cost <= np.sort(cost)[min(keep, s) - 1]
         idx = np.flatnonzero(active)
         if idx.size == 0:
@@ -193,22 +207,40 @@ def batched_levenberg_marquardt(problem: OutputProblem, starts: np.ndarray, iter
             if idx.size == 0:
                 break
         trial = problem.feasible(xa - step)
-        rt, jt = _residuals_and_jacobian(problem, trial)
+        # A trial's Jacobian is only used if its step is taken.  Where few are (a nonlinear
+        # plant's fit creeping along its valley: 60 % on the TRMS) and the batch is long, the
+        # trials' residuals are evaluated alone (a quarter to a third of an evaluation there)
+        # and the Jacobians then at the steps taken; where most are (an exact fit: 83 % on G2),
+        # the Jacobian comes with the trial.  The same iterates either way, to rounding.
+        lazy = (idx.size * problem.m_fine >= LAZY_JACOBIAN_POINTS
+                and tried > 0 and taken_steps < LAZY_ACCEPTANCE * tried)
+        if lazy:
+            rt, jt = _residuals(problem, trial), None
+        else:
+            rt, jt = _residuals_and_jacobian(problem, trial)
         ct = 0.5 * np.sum(rt * rt, -1)
         better = ct < cost[idx]
+        tried, taken_steps = tried + better.size, taken_steps + int(better.sum())
         gain = (cost[idx] - ct) / np.maximum(cost[idx], 1e-300)
         moved = np.max(np.abs(trial - xa) / span, axis=-1)
+        taken = []
         for k, i in enumerate(idx):
             if better[k]:
-                x[i], r[i], jac[i], cost[i] = trial[k], rt[k], jt[k], ct[k]
+                x[i], r[i], cost[i] = trial[k], rt[k], ct[k]
+                if jt is not None:
+                    jac[i] = jt[k]
                 lam[i] = max(lam[i] / 3.0, 1e-9)
                 if gain[k] < tolerance or moved[k] < tolerance:
                     active[i], converged[i] = False, True
+                elif jt is None:
+                    taken.append(i)
             else:
                 lam[i] *= 4.0
                 # A rejected step that no longer moves the parameters: nothing is left to gain.
                 if lam[i] > 1e8 or moved[k] < tolerance:
                     active[i], converged[i] = False, True
+        if taken:
+            jac[taken] = _residuals_and_jacobian(problem, x[taken])[1]
     # At the iteration limit, a start still creeping by under ten times STALL_GAIN per
     # STALL_ITERATIONS has its minimum to well under 1 % of the cost; one still falling faster
     # has not converged.
@@ -219,10 +251,15 @@ def batched_levenberg_marquardt(problem: OutputProblem, starts: np.ndarray, iter
 COARSE_GRID = 256      # evaluation sub-blocks of the global phase
 STALL_ITERATIONS = 20  # local-fit iterations over which a relative cost decrease below
 STALL_GAIN = 1e-3      # STALL_GAIN counts as convergence
+LAZY_JACOBIAN_POINTS = 8192  # trial starts x grid blocks from which a trial may come without its Jacobian,
+LAZY_ACCEPTANCE = 0.65       # where fewer of the trial steps than this share have been taken
 TRANSIENT_BLOCKS = 4     # the transient segment's blocks, at most, per block of the relay window
 RESCREEN_STARTS = 4     # starts per path when one path is re-screened against the other
 FINE_ITERATIONS = 240    # Levenberg-Marquardt iterations at full resolution
 FINE_STARTS = 3          # best coarse solutions refined at full resolution
+FINE_KEEP = 2            # of them and the seeds, those that go on after KEEP_AFTER iterations
+KEEP_AFTER = 10          # iterations of the local fit before it keeps only the best starts
+RANKING_FACTOR = 4       # the starts are ranked on a grid at least this many times coarser, or not
 DISTINCT_SHARE = 0.01    # of more than two paths, only those further apart than this share of the box
 EMPHASIS_SHARE = 0.01       # a relay window below this share of the energy is also searched weighted up
 REPEAT_GAIN = 0.01          # a repeated global phase goes on while it lowers the cost by this share
@@ -252,7 +289,9 @@ def fit_output(problem: OutputProblem, options, label: str,
        is scored by its projected cost through Gram matrices (:meth:`OutputProblem.pair_costs`).
     2. Batched Levenberg-Marquardt from the ``options.local_starts`` best distinct pairs (and the
        ``seeds``), on a grid of at most :data:`COARSE_GRID` sub-blocks.
-    3. The three best coarse solutions refined on the full grid; the best is returned.
+    3. The three best coarse solutions (and the seeds) refined on the full grid; after ten
+       iterations the two best go on (on a long record ranked on a coarser grid,
+       :func:`_ranked_starts`); the best is returned.
     4. The coarse grid checked at that solution: where it leaves more of the signal unexplained
        than the full grid does, its landscape is not the full one's near the minimum (the
        averaged inputs are first-order wrong at every jump: a setpoint step through a PID's
@@ -396,11 +435,37 @@ def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage
     # Not coarse-to-fine (:func:`refine`): from the global phase's starts the first coarser grid
     # chose the basin, and on the TRMS demo's record it chose a worse one (y2 fit 94.95 against
     # 95.47 %, g21's static gain +0.38 against -0.86).
-    x, cost, converged = batched_levenberg_marquardt(problem, np.array(finals), iterations=FINE_ITERATIONS,
-                                                      tolerance=1e-8, keep=2)
+    x, cost, converged = batched_levenberg_marquardt(problem, _ranked_starts(problem, np.array(finals), FINE_KEEP),
+                                                      iterations=FINE_ITERATIONS, tolerance=1e-8, keep=FINE_KEEP)
     best = int(np.argmin(cost))
     return {'x': x[best], 'cost': float(cost[best]), 'converged': bool(converged[best]),
             'start_costs': np.sort(cost)}
+
+
+def _ranked_starts(problem: OutputProblem, starts: np.ndarray, keep: int) -> np.ndarray:
+    """
+    The ``keep`` starts that :func:`batched_levenberg_marquardt` would go on with after
+    :data:`KEEP_AFTER` iterations, ranked on a coarser grid, unchanged; all of them on a short grid.
+
+    The local fit from several starts keeps the best ``keep`` after its first ten iterations;
+    on a long record those iterations of every start cost about half of the fine refinement
+    (the TRMS: up to 8 starts of 11 396 blocks).  The same ten iterations on the coarsest grid
+    of :func:`refine`'s ladder (at least :data:`REFINE_GRID` blocks, and at least
+    :data:`RANKING_FACTOR` times coarser) rank the starts at a fraction of the price: on the
+    TRMS sample bag its eight rankings kept the starts the full grid keeps.  The kept starts
+    then go from where they were, on the full grid, so the full grid, not the coarser one,
+    chooses their basins (from a coarser grid's minima the TRMS's yaw fit fell into another,
+    see :func:`refine`).
+    """
+    factor = 1
+    while problem.m_fine >= 2 * factor * REFINE_GRID:
+        factor *= 2
+    if factor < RANKING_FACTOR or len(starts) <= keep:
+        return starts           # a grid twice as coarse saves less than its ranking costs (G2: 3.4 -> 5.0 s)
+    grid = problem.coarsened(factor, free_levels=True)
+    _, cost, _ = batched_levenberg_marquardt(grid, starts, iterations=KEEP_AFTER, tolerance=1e-8)
+    problem.evaluations += grid.evaluations
+    return starts[np.sort(np.argsort(cost, kind='stable')[:keep])]
 
 
 def _distinct(x: np.ndarray, span: np.ndarray, index: np.ndarray) -> list:
