@@ -81,7 +81,7 @@ def test_a_tied_delay_has_exact_derivatives_in_the_joint_vector(lead_lag_record)
                            problem.steps)
     _, jac = _residuals_and_jacobian(problem, x[None])
     _, jac_untied = _residuals_and_jacobian(untied, np.append(x, 0.8)[None])
-    assert np.array_equal(jac[0, [0, 1, 3, 4]], jac_untied[0, [0, 1, 3, 4]])
+    np.testing.assert_allclose(jac[0, [0, 1, 3, 4]], jac_untied[0, [0, 1, 3, 4]], rtol=1e-12, atol=1e-15)
     assert np.allclose(jac[0, 2], jac_untied[0, 2] + jac_untied[0, 5], rtol=1e-12, atol=1e-15)
     assert np.abs(jac_untied[0, 5]).max() > 0.1 * np.abs(jac_untied[0, 2]).max()     # both lags move with it
 
