@@ -345,9 +345,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--bag-directory', type=pathlib.Path, default=pathlib.Path('bags'))
     parser.add_argument('--bag-prefix', default=None,
                         help='bag names <prefix>_<date>_<time> (default: the plant)')
-    parser.add_argument('--executor', choices=('single', 'events'), default=None,
-                        help="the executor of trms_sim and relay_pid (default: single; the "
-                        'recorder and the identifier run on single)')
+    parser.add_argument('--executor', choices=('single', 'events'), default='events',
+                        help="the executor of trms_sim and relay_pid (default: events, rclpy's C++ "
+                        'EventsExecutor, about twice the lockstep rate of single; the recorder and '
+                        'the identifier run on single)')
     parser.add_argument('--timeout', type=float, default=240.0,
                         help='wall s for the whole run before giving up')
     return parser

@@ -56,6 +56,20 @@ def test_the_defaults_are_the_trms_in_lockstep_into_bags():
     assert (args.plant, args.mode, str(args.bag_directory)) == ('trms', 'lockstep', 'bags')
 
 
+def test_the_simulator_and_the_controller_run_on_the_events_executor_unless_told_otherwise(tmp_path):
+    # The EventsExecutor about doubles the four-process lockstep rate (BENCHMARKS.md, section 3);
+    # the recorder and the identifier take the message info and guard conditions it lacks.
+    from fracid_ros.demo import node_commands
+    for argv, expected in (([], 'events'), (['--executor', 'single'], 'single')):
+        args = build_parser().parse_args(argv + ['--bag-directory', str(tmp_path)])
+        commands = node_commands(shipped_experiment('trms'), args)
+        for name in ('trms_sim', 'relay_pid'):
+            command = commands[name]
+            assert command[command.index('--executor') + 1] == expected, name
+        for name in ('recorder', 'identifier'):
+            assert '--executor' not in commands[name], name
+
+
 def test_the_column_is_identified_with_its_g33_as_a_lag_pair_and_the_others_with_none(tmp_path):
     from fracid_ros.demo import node_commands
     assert shipped_experiment('or3').lag_pairs == ('g33',)
