@@ -177,3 +177,10 @@ def test_the_columns_are_laid_out_row_innermost_and_projected_through_views():
     index = np.arange(1024)
     by_index[..., index] -= (by_index[..., index] @ d / norm)[..., None] * d
     np.testing.assert_allclose(problem.project(a.copy()), by_index, rtol=0, atol=1e-14)
+
+
+def test_only_rows_that_run_up_one_by_one_become_a_slice():
+    from fracid_ros.core.problem import _index
+    assert _index(np.arange(3, 9)) == slice(3, 9)
+    for rows in ([0, 2, 1, 3], [4, 6, 7], []):      # out of time order, a gap, none
+        assert isinstance(_index(np.array(rows, int)), np.ndarray)

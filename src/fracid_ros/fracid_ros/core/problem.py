@@ -271,14 +271,14 @@ class SampleRows:
 
 
 def _index(members: np.ndarray):
-    """``members`` (sorted row indices) as a slice where they are a contiguous run, else unchanged.
+    """``members`` (row indices) as a slice where they run up one by one, else unchanged.
 
     ``a[..., index]`` with an index array copies the rows with the indexed axis outermost in
     memory; everything computed from it then strides across the batch (measured: an einsum over
     such columns 30 times slower).  A slice is a view of the same rows (a product over them sums
     in another order than over the strided copy: the same to rounding).
     """
-    if len(members) and members[-1] - members[0] == len(members) - 1:
+    if len(members) and np.all(np.diff(members) == 1):
         return slice(int(members[0]), int(members[-1]) + 1)
     return members
 
@@ -452,12 +452,17 @@ class OutputProblem:
         col[np.flatnonzero(inside), self.groups[inside]] = 1.0
         return col
 
+    def _at_rows(self, flat: np.ndarray) -> np.ndarray:
+        """Values at the sample rows from values at the grid's ends (..., segments x (grid + 1)), linear between."""
+        if self._on_grid:
+            return _gather(flat, self._i0)
+        return (1.0 - self._frac) * _gather(flat, self._i0) + self._frac * _gather(flat, self._i1)
+
     def _rows(self, z: np.ndarray, j: int, derivative: bool = False) -> np.ndarray:
         # (..., S, grid) samples at the grid's ends -> (..., rows [+ static rows]) criterion rows
         lead = z.shape[:-2]
         flat = np.concatenate([np.zeros(lead + (self.segments, 1)), z], axis=-1).reshape(lead + (-1,))
-        y = (_gather(flat, self._i0) if self._on_grid
-             else (1.0 - self._frac) * _gather(flat, self._i0) + self._frac * _gather(flat, self._i1))
+        y = self._at_rows(flat)
         if self.static is None:
             return y
         rows = len(self.static[1])
@@ -491,8 +496,7 @@ class OutputProblem:
                 z[..., k, seg, 0] = cumulative[..., shift - 1]
         lead2 = lead + (q,)
         flat = z.reshape(lead2 + (-1,))
-        y = (_gather(flat, self._i0) if self._on_grid
-             else (1.0 - self._frac) * _gather(flat, self._i0) + self._frac * _gather(flat, self._i1))
+        y = self._at_rows(flat)
         if self.static is None:
             return y
         seg = self.static[3]
