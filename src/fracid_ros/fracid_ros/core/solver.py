@@ -461,7 +461,9 @@ def _ranked_starts(problem: OutputProblem, starts: np.ndarray, keep: int) -> np.
     while problem.m_fine >= 2 * factor * REFINE_GRID:
         factor *= 2
     if factor < RANKING_FACTOR or len(starts) <= keep:
-        return starts           # a grid twice as coarse saves less than its ranking costs (G2: 3.4 -> 5.0 s)
+        # On a grid only twice as coarse, ten iterations of s starts at half the price cost about
+        # what the s - keep starts' ten full-grid iterations would (3 starts: more).
+        return starts
     grid = problem.coarsened(factor, free_levels=True)
     _, cost, _ = batched_levenberg_marquardt(grid, starts, iterations=KEEP_AFTER, tolerance=1e-8)
     problem.evaluations += grid.evaluations
