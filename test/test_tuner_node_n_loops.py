@@ -50,6 +50,11 @@ LOOPS = ('loop1', 'loop2', 'loop3')
 GAINS = ('kp', 'ki', 'kd')
 #: The shipped OR3 gains (kp, ki, kd) of the three loops.
 OR3_OLD = {'loop1': (1.5, 0.0, 0.0), 'loop2': (-0.3, 0.0, 0.0), 'loop3': (2.6, 0.0, 0.0)}
+#: autotune.lead of the column's autotunes, sim s: the setpoint call must be answered within it,
+#: and in lockstep the column's 0.25 s samples go by fast.  With the default 10 s (40 samples) a
+#: full test run once saw the answer come more than 21 sim s after the call (the first step at
+#: 1121.25 s, relay_pid taking the setpoints at 1132.5 s): 240 samples here.
+COLUMN_LEAD = 60.0
 
 
 @pytest.fixture
@@ -216,7 +221,8 @@ def test_autotune_on_the_column_runs_every_stage_on_three_loops(ros_context, nam
     sim = TrmsSimNode(context=ros_context, namespace=namespace, cli_args=['--ros-args', '--params-file', str(OR3_SIM)])
     relay_pid = relay_pid_node(ros_context, namespace)
     tuner = tuner_node(ros_context, namespace, auto=False, maxiter=5, segment=60.0,
-                       **{'autotune.retry_period': 0.2, 'autotune.settle_time': 150.0})
+                       **{'autotune.retry_period': 0.2, 'autotune.settle_time': 150.0,
+                          'autotune.lead': COLUMN_LEAD})
     probe = Probe(ros_context, namespace)
     sent = []
 
@@ -277,7 +283,8 @@ def test_autotune_on_the_column_through_the_recorder_and_the_identifier(ros_cont
                                 parameter_overrides=[Parameter('structure', value='fo1'),
                                                      Parameter('lag_pairs', value=['g33'])])
     tuner = tuner_node(ros_context, namespace, model_source='identifier', auto=False, maxiter=5, segment=60.0,
-                       **{'autotune.retry_period': 0.2, 'autotune.settle_time': 150.0})
+                       **{'autotune.retry_period': 0.2, 'autotune.settle_time': 150.0,
+                          'autotune.lead': COLUMN_LEAD})
     probe = Probe(ros_context, namespace, publishes_model=False)
     with spin(ros_context, [sim, relay_pid, recorder, identifier, tuner, probe]):
         wall, gains, setpoints, state = autotune_once(probe, sim, relay_pid, call, wait, 400.0)
