@@ -457,9 +457,7 @@ def _ranked_starts(problem: OutputProblem, starts: np.ndarray, keep: int) -> np.
     chooses their basins (from a coarser grid's minima the TRMS's yaw fit fell into another,
     see :func:`refine`).
     """
-    factor = 1
-    while problem.m_fine >= 2 * factor * REFINE_GRID:
-        factor *= 2
+    factor = _ladder_factor(problem)
     if factor < RANKING_FACTOR or len(starts) <= keep:
         # On a grid only twice as coarse, ten iterations of s starts at half the price cost about
         # what the s - keep starts' ten full-grid iterations would (3 starts: more).
@@ -586,6 +584,15 @@ def _greedy_starts(coarse: OutputProblem, thetas: list, weighted: list, ok: list
     return starts
 
 
+def _ladder_factor(problem: OutputProblem) -> int:
+    """How many times coarser the first grid of :func:`refine`'s ladder is: the largest power of two
+    that leaves at least :data:`REFINE_GRID` blocks on each of its grids (1: the grid itself)."""
+    factor = 1
+    while problem.m_fine >= 2 * factor * REFINE_GRID:
+        factor *= 2
+    return factor
+
+
 def refine(problem: OutputProblem, starts: np.ndarray, tolerance: float = 1e-8) -> tuple:
     """
     :func:`batched_levenberg_marquardt` at full resolution, started from its minimum on coarser grids.
@@ -607,9 +614,7 @@ def refine(problem: OutputProblem, starts: np.ndarray, tolerance: float = 1e-8) 
     95.47 %, g21 +0.38) on the demo's record.
     """
     x = np.atleast_2d(starts)
-    factor = 1
-    while problem.m_fine >= 2 * factor * REFINE_GRID:
-        factor *= 2
+    factor = _ladder_factor(problem)
     stall = None
     while factor > 1:
         grid = problem.coarsened(factor, free_levels=True)
