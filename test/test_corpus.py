@@ -120,3 +120,47 @@ def test_a_noise_free_record_with_jittered_stamps_is_refitted_with_its_inputs_av
     errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
     assert max(errors.values()) <= 0.1, errors
     assert result.strategy['y2']['grid_refinement'] == 8, result.strategy['y2']
+
+
+def test_a_noise_free_record_logged_after_the_step_fits_its_window_with_the_past_unknown():
+    # Corpus record 2035 (noise-free, P loops logged after staggered steps, a fractional g11 of
+    # order 0.7): the loops pass the settling check before the window (drift under 0.1 % of the
+    # swing), but the fractional lag still creeps, and a window fitted from a steady state put
+    # g11 7 % off.  Fitted again with its past unknown (from the settled fit's solution), the
+    # window holds that creep and every element is within 1 %.
+    spec, columns, info = corpus.draw_case(2035)
+    assert spec['noise']['snr_db'] is None and spec['logging'] == 'after'
+    from fracid_ros.core.identification import identify
+    from fracid_ros.core.identification import IdentificationOptions
+    from fracid_ros.core.metrics import frequency_error
+    from fracid_ros.core.preparation import prepare
+    record = corpus.to_record(columns)
+    prep = prepare(record, IdentificationOptions(window=info['window']))
+    assert not prep.problems['window'].segments[0].past and prep.problems['window_past'].segments[0].past
+    assert any(note.startswith('no rest before the window and no measurable noise') for note in prep.notes)
+    result = identify(record, window=info['window'])
+    errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
+    assert max(errors.values()) <= 1.0, errors
+    assert result.ok, result.reasons
+    # The same record with 30 dB noise in the loops keeps the window from its steady state: there
+    # the creep is below the noise, and the past's freedom let wrong minima pass the verdict.
+    noisy = dict(spec, noise=dict(spec['noise'], snr_db=30.0))
+    noisy_columns, noisy_info = corpus.build(noisy)
+    prep = prepare(corpus.to_record(noisy_columns), IdentificationOptions(window=noisy_info['window']))
+    assert 'window_past' not in prep.problems, prep.notes
+
+
+def test_the_double_pole_of_a_record_also_searches_its_relay_window_weighted_up():
+    # Corpus record 2134 (noise-free, a P loop logged before a common step, stamps jittering by
+    # 20 %; y2 has two fractional double poles, g22's gain 30 times g21's): the transient carries
+    # almost all of the record's energy.  Searched on the record as it is, the double pole
+    # found the true valley in 1 of 4 scramblings (the identification's ended explaining 73 % of
+    # the relay window, g21 106 % off); with the window weighted up, in 4 of 4.
+    spec, columns, info = corpus.draw_case(2134)
+    assert spec['noise']['snr_db'] is None and spec['plant']['elements']['g22']['family'] == 'fo2'
+    from fracid_ros.core.identification import identify
+    from fracid_ros.core.metrics import frequency_error
+    result = identify(corpus.to_record(columns), window=info['window'])
+    errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
+    assert max(errors.values()) <= 0.1, errors
+    assert result.ok, result.reasons

@@ -518,11 +518,14 @@ def _fit_structures(data: Problem, i: int, options, tau_box, delay_box, seeds_by
         if structure == 'fo2' and single is not None:
             seeds = _spread(double_pole_seeds(single[1], single[0], problem, tau_box), MAX_DOUBLE_POLE_SEEDS) + seeds
         # The record's relay window is also searched with more weight if the transient swamps
-        # it, and a misleading coarse grid makes the search repeat finer; the double pole starts
-        # from the single pole's solution, which has had both (on the TRMS, both again for the
-        # double pole cost 16 s of 40 and found the same minima).
+        # it, for each structure (corpus record 2134001, y2 of two fractional double poles: the
+        # double pole's search on the record as it is found the true valley in 1 of 4
+        # scramblings, with the window weighted up in 4 of 4).
+        # A misleading coarse grid makes the search repeat finer; the double pole starts from
+        # the single pole's solution, which has had that (on the TRMS, the repeat for the double
+        # pole too cost 16 s of 40 and found the same minima).
         first = structure == structures[0]
-        emphasis = data.relay_rows if data.kind == 'record' and first else None
+        emphasis = data.relay_rows if data.kind == 'record' else None
         fit = fit_output(problem, options, label, seeds=seeds, stage=stage_for(structure), emphasis=emphasis,
                          repeat=first)
         if structure == 'fo1':
@@ -706,8 +709,8 @@ def _choose(fitted: dict, i: int, noise_rms: float, options: IdentificationOptio
             strategy['chosen'] = 'record'
             strategy['why'] = 'the record fit explains the relay window as well as its own fit does'
             return r_best, strategy, notes
-        if _unknown_past(w_best):
-            # The window's own past is unknown too, and shorter: a past it cannot hold (a memory
+        if _unknown_past(w_best) and _unknown_past(r_best):
+            # Both pasts unknown, the window's the shorter: a past it cannot hold (a memory
             # longer than half a window) it fits with wrong models (measured on a noise-free
             # corpus record: g21 102 % off, its relay window explained to 98.5 %, its bands under
             # 10 %).  Its fit seeds the record's; the record's is the model, judged by the
@@ -1147,7 +1150,7 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
     # pole whose second term sat at one grid step, its samples 3 % off on a grid twice as fine)
     tau_box = options.bounds.tau or (max(2.0 * record.sample_time, h_fine, 1e-6), 5.0 * prep.window[1])
     delay_box = options.bounds.delay or (0.0, 0.25 * prep.window[1])
-    kinds = [k for k in ('window', 'record') if k in prep.problems]
+    kinds = [k for k in ('window', 'window_past', 'record') if k in prep.problems]
     n_struct = 2 if options.structure in ('auto', 'fo2') else 1
     models, fits, covariances, uncertainty = {}, {}, {}, {}
     reasons: list[str] = []
@@ -1176,11 +1179,19 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
                     return None
                 share = 1.0 / (channels * len(kinds) * n_struct)
                 index = n_kind * n_struct + (1 if structure == 'fo2' and n_struct == 2 else 0)
-                return functools.partial(_progress_stage, progress, f'{label} {kind} {structure}',
+                shown = 'window, its past unknown' if kind == 'window_past' else kind
+                return functools.partial(_progress_stage, progress, f'{label} {shown} {structure}',
                                          i / channels + share * index, share)
             fitted[kind] = _fit_structures(prep.problems[kind], i, options, tau_box, delay_box, seeds, stage_for)
             # the record fit also starts from the window fit's solutions
             seeds = {s: [c.fit['x']] for s, c in fitted[kind].items()}
+            if kind == 'window_past':
+                # The window with its past unknown, searched from the settled window's solutions
+                # too (it holds them: its extra input steps are linear), is the window's fit.  Its
+                # own search alone is the more chaotic one: on a noise-free corpus record logged at
+                # the step it ended with y2's window explained to 13 %, the settled window's fit to
+                # 99.99 %.
+                fitted['window'] = fitted.pop('window_past')
         chosen, strategy, choice_notes = _choose(fitted, i, floor[i], options, h)
         chosen = _hopped(chosen, i, options, floor[i])
         chosen, strategy['mixtures_searched'] = _mixed_searched(chosen, i, options, floor[i], tau_box, delay_box,

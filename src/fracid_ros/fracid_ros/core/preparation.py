@@ -134,7 +134,8 @@ class Prepared:
     ratio: int
     window: tuple                # relay window (start, length), s
     window_samples: int          # blocks M of the relay window
-    problems: dict               # 'window', 'record' -> Problem (those the record allows)
+    problems: dict               # 'window', 'record' -> Problem (those the record allows); 'window_past':
+    #                              the window with its past unknown, fitted after the settled window
     input_correlation: float     # corr(u1, u2) over the window (c loops: the pair of inputs most correlated)
     relay_ss: tuple              # steady state before the window (u (c,), y (c,))
     notes: list = field(default_factory=list)      # what the record handling decided, and why
@@ -368,6 +369,17 @@ def _pre_window(record: Record, start: float, length: float, h: float,
     return span, True, None
 
 
+def _noisy(record: Record, start: float, length: float, span: float) -> bool:
+    """Whether an output's sample-to-sample noise over ``span`` before the window exceeds NOISY of its swing."""
+    t, ts = record.t, record.sample_time
+    pre = (t >= start - span - 1e-9 * ts) & (t < start - 1e-9 * ts)
+    if pre.sum() < 3:
+        return True             # nothing to tell the noise from: taken as noisy, the cautious side
+    win = (t >= start) & (t < start + length)
+    swing = np.ptp(record.y[win], axis=0) + 1e-300
+    return bool(np.any(noise_scale(record.y[pre]) > NOISY * swing))
+
+
 def prepare(record: Record, options) -> Prepared:
     """
     Cut the relay window, find the rest and the steady levels, and form the data of each fit.
@@ -419,6 +431,7 @@ def prepare(record: Record, options) -> Prepared:
             ratio = max(ratio, JITTER_OVERSAMPLE)
     win = (t >= start) & (t < start + length)
     pre_span, settled, why = _pre_window(record, start, length, h, options.steady_window)
+    noisy = _noisy(record, start, length, pre_span)
     if why:
         notes.append(why)
     pre = (t >= start - pre_span - 1e-9 * ts) & (t < start - 1e-9 * ts)
@@ -460,6 +473,7 @@ def prepare(record: Record, options) -> Prepared:
         problems['window'] = Problem('window', h, ratio, m * ratio, (window_seg,), static)
     # -- the record problem: from the rest at the start
     rest = 0
+    rested = False              # a rest of the record's own, at its start, or given
     assumed = False
     if options.transient != 'off':
         rest_before = getattr(options, 'rest_before', None)
@@ -471,10 +485,12 @@ def prepare(record: Record, options) -> Prepared:
             u_rest = np.asarray(rest_before[:c], dtype=float)
             y_rest = np.asarray(rest_before[c:], dtype=float)
             free = False
+            rested = True
             notes.append(f'the process rests at u = {_fmt(u_rest)}, y = {_fmt(y_rest)} before the record '
                          f'(as given): the record is fitted from its first sample')
         else:
             rest, why_not = initial_rest(record)
+            rested = bool(rest)
             if why_not:
                 notes.append(why_not)
             if rest:
@@ -545,6 +561,24 @@ def prepare(record: Record, options) -> Prepared:
                 'transient = on, but the record does not start at rest'
                 + (f' ({notes[-1]})' if notes else f': the inputs move within its first {REST_MIN_SAMPLES} samples')
                 + '; record from before the setpoint step, or give the state before it (rest_before)')
+    if (settled and 'window' in problems and not rested and not noisy
+            and getattr(options, 'rest_before', None) is None and options.transient != 'on'):
+        # No rest at the start and no measurable noise: "settled" before the window means
+        # drifting by less than SETTLED_DRIFT of the swing, and a fractional lag creeps for long
+        # (its step response approaches the final value as a power of t, not exponentially), so
+        # on an exact record what is left of the transient is most of what a settled window's fit
+        # leaves, and the models take it up.  The window is also fitted with its past unknown
+        # (`_unknown_past_problem`, which holds any leftover free response), from the settled
+        # window's solutions (`identify`).  Measured on five noise-free corpus records logged
+        # after the step, fitted from their true parameters: worst e_f 0.36-33.7 % with the
+        # settled window, 0.03-0.73 % with its past unknown (BENCHMARKS.md section 8).  Not on
+        # noisy records: there the leftover drifts are below the noise, and the freedom of that
+        # past let wrong minima pass the verdict.
+        before = int(round(pre_span / h))
+        problems['window_past'] = _unknown_past_problem(record, start, length, m_window, h, ratio, before, 'window')
+        notes.append(f'no rest before the window and no measurable noise: the relay window is also fitted from '
+                     f'{before * h:.4g} s before it with the inputs before that unknown (what is left of the '
+                     f'transient there), from the settled window\'s solutions, and that fit is the window\'s')
     if not problems:
         why = [n for n in notes if not n.startswith('the sample stamps jitter')]
         reason = '; '.join(why) if why else 'no settled span before the window'
