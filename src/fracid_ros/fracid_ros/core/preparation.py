@@ -51,6 +51,7 @@ TRANSIENT_BLOCKS = 16       # the record segment's blocks, at most, per block of
 RECORD_BLOCKS = 16384       # (or this many): longer records fit their transient as a second segment
 SETTLED_DRIFT = 1e-3        # a pre-window span drifting by more than this fraction of the window's swing is not settled
 NOISY = 1e-3                # (on a record whose sample-to-sample noise is below this fraction of it)
+CREEP_FLOOR = 1e-6          # a drift below this fraction of the swing, noise-free, is no creep left to fit
 STEADY_TOLERANCE = 0.001    # a steady span's signals stay within this fraction of their excursion
 STEADY_MIN_SAMPLES = 20     # and hold at least this many samples (and 5 % of the span searched)
 STEADY_DRIFT = 1e-4         # and drift by less than this fraction of the excursion
@@ -369,15 +370,24 @@ def _pre_window(record: Record, start: float, length: float, h: float,
     return span, True, None
 
 
-def _noisy(record: Record, start: float, length: float, span: float) -> bool:
-    """Whether an output's sample-to-sample noise over ``span`` before the window exceeds NOISY of its swing."""
+def _creeping(record: Record, start: float, length: float, span: float) -> bool:
+    """
+    Whether the outputs over ``span`` before the window still creep on a record without measurable noise.
+
+    Noise-free: every output's sample-to-sample noise there is below :data:`NOISY` of its swing
+    over the window; creeping: an output's half-means there differ by more than
+    :data:`CREEP_FLOOR` of that swing.
+    """
     t, ts = record.t, record.sample_time
     pre = (t >= start - span - 1e-9 * ts) & (t < start - 1e-9 * ts)
-    if pre.sum() < 3:
-        return True             # nothing to tell the noise from: taken as noisy, the cautious side
+    if pre.sum() < 4:
+        return False            # nothing to tell the noise or a creep from
     win = (t >= start) & (t < start + length)
     swing = np.ptp(record.y[win], axis=0) + 1e-300
-    return bool(np.any(noise_scale(record.y[pre]) > NOISY * swing))
+    z = record.y[pre]
+    half = len(z) // 2
+    drift = np.abs(z[half:].mean(axis=0) - z[:half].mean(axis=0))
+    return bool(np.all(noise_scale(z) <= NOISY * swing) and np.any(drift > CREEP_FLOOR * swing))
 
 
 def prepare(record: Record, options) -> Prepared:
@@ -431,7 +441,7 @@ def prepare(record: Record, options) -> Prepared:
             ratio = max(ratio, JITTER_OVERSAMPLE)
     win = (t >= start) & (t < start + length)
     pre_span, settled, why = _pre_window(record, start, length, h, options.steady_window)
-    noisy = _noisy(record, start, length, pre_span)
+    creeping = _creeping(record, start, length, pre_span)
     if why:
         notes.append(why)
     pre = (t >= start - pre_span - 1e-9 * ts) & (t < start - 1e-9 * ts)
@@ -561,9 +571,10 @@ def prepare(record: Record, options) -> Prepared:
                 'transient = on, but the record does not start at rest'
                 + (f' ({notes[-1]})' if notes else f': the inputs move within its first {REST_MIN_SAMPLES} samples')
                 + '; record from before the setpoint step, or give the state before it (rest_before)')
-    if (settled and 'window' in problems and not rested and not noisy
+    if (settled and 'window' in problems and not rested and creeping
             and getattr(options, 'rest_before', None) is None and options.transient != 'on'):
-        # No rest at the start and no measurable noise: "settled" before the window means
+        # No rest at the start, no measurable noise, and a drift before the window beyond
+        # CREEP_FLOOR of the swing (a span truly at rest needs nothing): "settled" before the window means
         # drifting by less than SETTLED_DRIFT of the swing, and a fractional lag creeps for long
         # (its step response approaches the final value as a power of t, not exponentially), so
         # on an exact record what is left of the transient is most of what a settled window's fit
