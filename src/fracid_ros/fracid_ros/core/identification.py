@@ -1189,8 +1189,8 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
                 # The window with its past unknown, searched from the settled window's solutions
                 # too (it holds them: its extra input steps are linear), is the window's fit.  Its
                 # own search alone is the more chaotic one: on a noise-free corpus record logged at
-                # the step it ended with y2's window explained to 13 %, the settled window's fit to
-                # 99.99 %.
+                # the step (2154000) it ended with y2's window explained to 13 %, the settled
+                # window's fit to 99.99 %.
                 fitted['window'] = fitted.pop('window_past')
         chosen, strategy, choice_notes = _choose(fitted, i, floor[i], options, h)
         chosen = _hopped(chosen, i, options, floor[i])

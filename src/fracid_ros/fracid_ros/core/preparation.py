@@ -349,14 +349,8 @@ def _pre_window(record: Record, start: float, length: float, h: float,
         return 0.0, False, (f'the inputs settle only {start - t_settled:.4g} s before the window: '
                             f'the window does not start from a steady state')
     span = blocks * h
-    pre = (t >= start - span - 1e-9 * ts) & (t < start - 1e-9 * ts)
-    win = (t >= start) & (t < start + length)
-    half = int(pre.sum()) // 2
-    z = record.y[pre]
-    drift = np.abs(z[half:].mean(axis=0) - z[:half].mean(axis=0))
-    swing = np.ptp(record.y[win], axis=0) + 1e-300
-    white = noise_scale(z)
-    noise = white / math.sqrt(max(half, 1))
+    drift, swing, white, count = _span_drift(record, start, length, span)
+    noise = white / math.sqrt(max(count // 2, 1))
     if np.any(drift > SETTLED_DRIFT * swing + 4.0 * noise):
         k = int(np.argmax(drift / swing))
         why = (f'y{k + 1} drifts by {100 * drift[k] / swing[k]:.1f} % of its swing over the {span:.4g} s before '
@@ -370,6 +364,23 @@ def _pre_window(record: Record, start: float, length: float, h: float,
     return span, True, None
 
 
+def _span_drift(record: Record, start: float, length: float, span: float) -> tuple:
+    """
+    Over ``span`` before the window: each output's drift (its half-means' difference), its swing
+    over the window, its sample-to-sample noise (:func:`noise_scale`), and the span's samples.
+    """
+    t, ts = record.t, record.sample_time
+    pre = (t >= start - span - 1e-9 * ts) & (t < start - 1e-9 * ts)
+    win = (t >= start) & (t < start + length)
+    z = record.y[pre]
+    half = len(z) // 2
+    swing = np.ptp(record.y[win], axis=0) + 1e-300
+    if half == 0:
+        return np.zeros(z.shape[1]), swing, np.zeros(z.shape[1]), len(z)
+    drift = np.abs(z[half:].mean(axis=0) - z[:half].mean(axis=0))
+    return drift, swing, noise_scale(z), len(z)
+
+
 def _creeping(record: Record, start: float, length: float, span: float) -> bool:
     """
     Whether the outputs over ``span`` before the window still creep on a record without measurable noise.
@@ -378,16 +389,10 @@ def _creeping(record: Record, start: float, length: float, span: float) -> bool:
     over the window; creeping: an output's half-means there differ by more than
     :data:`CREEP_FLOOR` of that swing.
     """
-    t, ts = record.t, record.sample_time
-    pre = (t >= start - span - 1e-9 * ts) & (t < start - 1e-9 * ts)
-    if pre.sum() < 4:
+    drift, swing, white, count = _span_drift(record, start, length, span)
+    if count < 4:
         return False            # nothing to tell the noise or a creep from
-    win = (t >= start) & (t < start + length)
-    swing = np.ptp(record.y[win], axis=0) + 1e-300
-    z = record.y[pre]
-    half = len(z) // 2
-    drift = np.abs(z[half:].mean(axis=0) - z[:half].mean(axis=0))
-    return bool(np.all(noise_scale(z) <= NOISY * swing) and np.any(drift > CREEP_FLOOR * swing))
+    return bool(np.all(white <= NOISY * swing) and np.any(drift > CREEP_FLOOR * swing))
 
 
 def prepare(record: Record, options) -> Prepared:
