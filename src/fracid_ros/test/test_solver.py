@@ -137,9 +137,10 @@ def test_trial_steps_evaluated_without_derivatives_give_the_same_iterates(monkey
     np.testing.assert_array_equal(v_lazy, v_full)
 
 
-def test_the_starts_kept_after_ten_iterations_are_ranked_on_a_coarser_grid():
-    # On a long grid the local fit's first ten iterations of every start run on the ladder's
-    # coarsest grid, and only the best FINE_KEEP go on, from where they were, on the full grid.
+def test_the_starts_kept_after_ten_iterations_are_chosen_on_the_first_grid_of_the_ladder(full_grid_calls):
+    # The fine refinement of several starts on a long grid: every start runs its first ten
+    # iterations on the ladder's coarsest grid, only the best FINE_KEEP go on there, and only
+    # they are refined on the finer grids.
     problem = _long_problem()
     x = np.concatenate(TRUE)
     span = problem.upper() - problem.lower()
@@ -147,15 +148,34 @@ def test_the_starts_kept_after_ten_iterations_are_ranked_on_a_coarser_grid():
     far = np.clip(x + 0.45 * span * np.array([1, -1, 1, -1, 1, -1]), problem.lower(), problem.upper())
     other = np.clip(x - 0.35 * span, problem.lower(), problem.upper())
     starts = np.array([far, near, other, x])
-    kept = solver._ranked_starts(problem, starts, 2)
-    # the truth and the start next to it, unchanged and in their order
-    np.testing.assert_array_equal(kept, starts[[1, 3]])
-    assert problem.evaluations > 0                  # the coarse grid's count, added to the problem's
-    # a short grid, or as few starts as are kept: all of them, as they were
+    seen = []
+    original = solver.batched_levenberg_marquardt
+
+    def recorded(grid, batch, *args, **kwargs):
+        seen.append((grid.m_fine, len(batch), kwargs.get('keep')))
+        return original(grid, batch, *args, **kwargs)
+
+    solver.batched_levenberg_marquardt = recorded
+    try:
+        xs, cost, converged = solver.refine(problem, starts, keep=2)
+    finally:
+        solver.batched_levenberg_marquardt = original
+    # four starts with keep on 2048 blocks, then the two kept on 4096 and 8192 blocks
+    assert seen == [(2048, 4, 2), (4096, 2, None), (8192, 2, None)]
+    assert xs.shape == (2, 6) and converged.all()
+    # the two kept are the truth and the start next to it: both end at the minimum, to the noise
+    np.testing.assert_allclose(cost, cost.min(), rtol=1e-6)
+    assert np.max(np.abs(xs - x) / span) < 0.01
+    assert problem.evaluations > 0                  # the coarser grids' counts, added to the problem's
+    # a short grid: the same call as the local fit on it alone, keep included
     short = _long_problem(m=2048)
-    assert solver._ranked_starts(short, starts, 2) is starts
-    pair = starts[:2]
-    assert solver._ranked_starts(problem, pair, 2) is pair
+    seen.clear()
+    solver.batched_levenberg_marquardt = recorded
+    try:
+        solver.refine(short, starts, keep=2)
+    finally:
+        solver.batched_levenberg_marquardt = original
+    assert seen == [(2048, 4, 2)]
 
 
 def test_the_columns_are_laid_out_row_innermost_and_projected_through_views():
@@ -184,3 +204,38 @@ def test_only_rows_that_run_up_one_by_one_become_a_slice():
     assert _index(np.arange(3, 9)) == slice(3, 9)
     for rows in ([0, 2, 1, 3], [4, 6, 7], []):      # out of time order, a gap, none
         assert isinstance(_index(np.array(rows, int)), np.ndarray)
+
+
+@pytest.mark.parametrize('structure', ['fo1', 'fo2', 'foptd'])
+@pytest.mark.parametrize('fixed_delay', [None, 0.37])
+def test_the_columns_exact_derivatives_are_their_central_differences(structure, fixed_delay):
+    # The kernel's derivatives come factored (each parameter's rows of dN and dD as combinations
+    # of a few shared rows, one convolution per shared row): the columns' derivatives, with a
+    # step at the segment's start and one before it (its kernel beyond the grid), must be the
+    # central differences of the columns themselves.
+    m, h = 600, 0.05
+    path = PathStructure(structure, Bounds(), fixed_delay, (0.05, 50.0), (0.0, 2.0))
+    t = h * np.arange(1, m + 1)
+    inputs = np.zeros((1, 2, m))
+    inputs[0, 0] = np.sign(np.sin(2 * np.pi * t / 7.3))
+    inputs[0, 1] = np.sign(np.sin(2 * np.pi * t / 4.1 + 1.0))
+    rows = SampleRows(np.zeros(m, int), t - 0.4 * h, np.zeros(m), np.ones(m))   # rows between grid instants
+    problem = OutputProblem(rows, inputs, h, [path, path], levels=np.ones(1, bool), steps=np.ones(1, bool),
+                            leads=[(2.0,)])
+    assert problem._extension > 0 and not problem._on_grid
+    rng = np.random.default_rng(5)
+    lower, upper = path.lower, path.upper
+    theta = lower + (upper - lower) * rng.uniform(0.25, 0.75, (3, path.size))
+    y, dy = problem.columns_and_derivatives(0, theta)
+    assert np.all(np.isfinite(y)) and dy.shape == y.shape[:2] + (path.size,) + y.shape[2:]
+    for k in range(path.size):
+        step = 1e-6 * (upper[k] - lower[k])
+        plus, minus = theta.copy(), theta.copy()
+        plus[:, k] += step
+        minus[:, k] -= step
+        central = (problem.columns(0, plus) - problem.columns(0, minus)) / (2 * step)
+        scale = np.abs(dy[:, :, k]).max()
+        np.testing.assert_allclose(dy[:, :, k], central, atol=1e-5 * scale, err_msg=path.names[k])
+    # the paths evaluated together give the same numbers
+    together = problem.paths_columns_and_derivatives([theta, theta[::-1]])
+    np.testing.assert_allclose(together[0][1], dy, rtol=1e-12, atol=1e-14 * np.abs(dy).max())

@@ -151,9 +151,22 @@ class PathStructure:
         ``fo1``: :math:`D = \tau^l I + F^l`, :math:`N = P^l_L`.  ``fo2``: :math:`D = \tau_2^{l_2} I +
         \tau_1^{l_1} F^{l_2 - l_1} + F^{l_2}`, :math:`N = P^{l_2}_L` (eqs. 19-20 with :math:`a_0 = 1`),
         :math:`F` of eq. 10 acting on the output's samples and :math:`P_L` the delayed held input's
-        exact row (:func:`fracid_ros.core.haar.held_input_integral_row`).  With ``derivatives``,
-        also the rows of :math:`\partial N/\partial\theta_k` and :math:`\partial D/\partial\theta_k`
-        for every parameter (the delay last), shape (p, k, m).
+        exact row (:func:`fracid_ros.core.haar.held_input_integral_row`).
+
+        With ``derivatives``, also the rows of :math:`\partial N/\partial\theta_k` and
+        :math:`\partial D/\partial\theta_k` for every parameter (the delay last), factored: each is a
+        combination of a few rows that several parameters share,
+
+        .. math::
+
+            \partial_k N = \sum_b c^N_{kb} B^N_b, \qquad
+            \partial_k D = \sum_b c^D_{kb} B^D_b + c^I_k e_0,
+
+        (``fo2``: :math:`B^N = (\partial_{l} P^{l_2}_L, \partial_L P^{l_2}_L)`, :math:`B^D =
+        (F^{l_2 - l_1}, \partial_l F^{l_2}, \partial_l F^{l_2 - l_1})`; :math:`e_0` the identity's
+        row), so the kernel's derivatives take one convolution per shared row
+        (:meth:`OutputProblem._kernel_and_derivatives`).  Returns ``(n, d, (B^N (p, bn, m), c^N (p,
+        k, bn), B^D (p, bd, m), c^D (p, k, bd), c^I (p, k)))``.
         """
         p = theta.shape[0]
         delays = self.delays(theta)
@@ -171,19 +184,21 @@ class PathStructure:
             n, dn_top, dn_delay = held_input_integral_row_derivative(l2, m, h, delays)
             df_gap, df_top = drows[:p], drows[p:]
             k = 4 + free_delay
-            dn = np.zeros((p, k, m))
-            dd = np.zeros((p, k, m))
-            dd[:, 0] = (l1 * t1)[:, None] * f_gap                       # d/d log tau1
-            dd[:, 1, 0] = l2 * t2                                       # d/d log tau2
-            dn[:, 2] = dn_top                                           # d/d l1 (gap held)
-            dd[:, 2] = (t1 * lt1)[:, None] * f_gap + df_top
-            dd[:, 2, 0] += t2 * lt2
-            dn[:, 3] = dn_top                                           # d/d gap (l1 held)
-            dd[:, 3] = t1[:, None] * df_gap + df_top
-            dd[:, 3, 0] += t2 * lt2
+            n_basis = np.stack([dn_top, dn_delay] if free_delay else [dn_top], axis=1)
+            n_coef = np.zeros((p, k, n_basis.shape[1]))
+            n_coef[:, 2, 0] = n_coef[:, 3, 0] = 1.0                      # d/d l1 and d/d gap: the top order
             if free_delay:
-                dn[:, 4] = dn_delay                                     # d/d L
-            return n, d, dn, dd
+                n_coef[:, 4, 1] = 1.0                                    # d/d L
+            d_basis = np.stack([f_gap, df_top, df_gap], axis=1)
+            d_coef = np.zeros((p, k, 3))
+            d_unit = np.zeros((p, k))
+            d_coef[:, 0, 0] = l1 * t1                                    # d/d log tau1
+            d_unit[:, 1] = l2 * t2                                       # d/d log tau2
+            d_coef[:, 2, 0], d_coef[:, 2, 1] = t1 * lt1, 1.0             # d/d l1 (gap held)
+            d_unit[:, 2] = t2 * lt2
+            d_coef[:, 3, 1], d_coef[:, 3, 2] = 1.0, t1                   # d/d gap (l1 held)
+            d_unit[:, 3] = t2 * lt2
+            return n, d, (n_basis, n_coef, d_basis, d_coef, d_unit)
         order = theta[:, 1] if self.structure == 'fo1' else np.ones(p)
         lt = theta[:, 0]
         t = np.exp(lt * order)
@@ -193,17 +208,23 @@ class PathStructure:
         if not derivatives:
             return held_input_integral_row(order, m, h, delays), d
         n, dn_top, dn_delay = held_input_integral_row_derivative(order, m, h, delays)
-        k = (2 if self.structure == 'fo1' else 1) + free_delay
-        dn = np.zeros((p, k, m))
-        dd = np.zeros((p, k, m))
-        dd[:, 0, 0] = order * t                                          # d/d log tau
-        if self.structure == 'fo1':
-            dn[:, 1] = dn_top                                            # d/d l
-            dd[:, 1] = df_top
-            dd[:, 1, 0] += t * lt
+        single = self.structure == 'fo1'
+        k = (2 if single else 1) + free_delay
+        n_rows = ([dn_top] if single else []) + ([dn_delay] if free_delay else [])
+        n_basis = np.stack(n_rows, axis=1) if n_rows else np.zeros((p, 0, m))
+        n_coef = np.zeros((p, k, n_basis.shape[1]))
+        if single:
+            n_coef[:, 1, 0] = 1.0                                        # d/d l
         if free_delay:
-            dn[:, -1] = dn_delay                                         # d/d L
-        return n, d, dn, dd
+            n_coef[:, -1, -1] = 1.0                                      # d/d L
+        d_basis = df_top[:, None] if single else np.zeros((p, 0, m))
+        d_coef = np.zeros((p, k, d_basis.shape[1]))
+        d_unit = np.zeros((p, k))
+        d_unit[:, 0] = order * t                                         # d/d log tau
+        if single:
+            d_coef[:, 1, 0] = 1.0                                        # d/d l
+            d_unit[:, 1] = t * lt
+        return n, d, (n_basis, n_coef, d_basis, d_coef, d_unit)
 
     def kernels(self, theta: np.ndarray, m: int, h: float) -> np.ndarray:
         """Unit-gain pulse responses N D^-1 (samples at the grid's ends) for a batch of parameter vectors."""
@@ -566,16 +587,9 @@ class OutputProblem:
         path = self.paths[j]
         p = theta.shape[0]
         mf = self.m_fine
-        n, d, dn, dd = path.operator_rows(theta, mf, self.h, derivatives=True)
-        # Each row's spectrum is taken once and shared by the products it enters (all causal
-        # convolutions of length-mf rows, without wrap-around at nfft).
         nfft = convolution_size(mf)
-        inv_d_hat = spectrum(series_inverse(d), nfft)                        # (p, f)
-        g = convolve_spectra(spectrum(n, nfft), inv_d_hat, nfft, mf)        # (p, mf)
+        g, g_hat, dg = self._kernel_and_derivatives(path, theta, mf)        # (p, mf), (p, f), (p, k, mf)
         bad = kernel_diverges(g) | path.unstable(theta)
-        g_hat = spectrum(g, nfft)
-        dn_dd = dn - convolve_spectra(g_hat[:, None, :], spectrum(dd, nfft), nfft, mf)
-        dg = convolve_spectra(inv_d_hat[:, None, :], spectrum(dn_dd, nfft), nfft, mf)  # (p, k, mf)
         u_hat = self._input_spectrum(j, nfft)                                # (S, f)
         z = convolve_spectra(u_hat, g_hat[:, None, :], nfft, mf)            # (p, S, mf)
         dz = convolve_spectra(u_hat, spectrum(dg, nfft)[:, :, None, :], nfft, mf)     # (p, k, S, mf)
@@ -584,7 +598,7 @@ class OutputProblem:
         if steps and len(self._step_segments):
             if self._extension:
                 # the steps before a segment need the kernel beyond the grid
-                g, dg = self._kernel_and_derivatives(path, theta, mf + self._extension)
+                g, _, dg = self._kernel_and_derivatives(path, theta, mf + self._extension)
                 bad |= kernel_diverges(g)
             y = np.concatenate([y, self._step_rows(np.cumsum(g, axis=-1))], axis=1)
             ds = self._step_rows(np.cumsum(dg, axis=-1), derivative=True)   # (p, k, q, rows)
@@ -594,13 +608,36 @@ class OutputProblem:
         return y, dy
 
     def _kernel_and_derivatives(self, path, theta: np.ndarray, m: int) -> tuple:
-        """The unit-gain pulse response of ``path`` over ``m`` grid steps and its parameter derivatives."""
-        n, d, dn, dd = path.operator_rows(theta, m, self.h, derivatives=True)
+        r"""
+        The unit-gain pulse response :math:`g = N D^{-1}` of ``path`` over ``m`` grid steps, its
+        spectrum at :func:`~fracid_ros.core.haar.convolution_size` ``(m)`` and its parameter derivatives
+        (p, k, m),
+
+        .. math::
+
+            \partial_k g = D^{-1} (\partial_k N - g\, \partial_k D)
+                = \sum_b c^N_{kb}\, D^{-1} B^N_b - \sum_b c^D_{kb}\, (g D^{-1}) B^D_b - c^I_k\, g D^{-1}
+
+        with the factors of :meth:`PathStructure.operator_rows`: one convolution per shared row
+        instead of two per parameter (``fo2``, 5 parameters: 16 transforms instead of 24).  Each
+        row's spectrum is taken once; every product is a causal convolution of two length-``m``
+        rows, without wrap-around at the transform length.
+        """
+        n, d, (n_basis, n_coef, d_basis, d_coef, d_unit) = path.operator_rows(theta, m, self.h, derivatives=True)
         nfft = convolution_size(m)
-        inv_d_hat = spectrum(series_inverse(d), nfft)
-        g = convolve_spectra(spectrum(n, nfft), inv_d_hat, nfft, m)
-        dn_dd = dn - convolve_spectra(spectrum(g, nfft)[:, None, :], spectrum(dd, nfft), nfft, m)
-        return g, convolve_spectra(inv_d_hat[:, None, :], spectrum(dn_dd, nfft), nfft, m)
+        inv_d_hat = spectrum(series_inverse(d), nfft)                        # (p, f)
+        g = convolve_spectra(spectrum(n, nfft), inv_d_hat, nfft, m)         # (p, m)
+        g_hat = spectrum(g, nfft)
+        g_inv_d = convolve_spectra(g_hat, inv_d_hat, nfft, m)               # g D^-1
+        with np.errstate(over='ignore', invalid='ignore'):
+            dg = -d_unit[:, :, None] * g_inv_d[:, None, :]
+            if n_basis.shape[1]:
+                dg += np.einsum('pkb,pbm->pkm', n_coef,
+                                convolve_spectra(inv_d_hat[:, None, :], spectrum(n_basis, nfft), nfft, m))
+            if d_basis.shape[1]:
+                dg -= np.einsum('pkb,pbm->pkm', d_coef,
+                                convolve_spectra(spectrum(g_inv_d, nfft)[:, None, :], spectrum(d_basis, nfft), nfft, m))
+        return g, g_hat, dg
 
     def paths_columns_and_derivatives(self, parts) -> list:
         r"""
@@ -637,13 +674,8 @@ class OutputProblem:
             count = len(members)
             theta = np.concatenate([parts[j] for j in members])                     # (count p, k)
             # as columns_and_derivatives, on the stacked rows
-            n, d, dn, dd = path.operator_rows(theta, mf, self.h, derivatives=True)
-            inv_d_hat = spectrum(series_inverse(d), nfft)
-            g = convolve_spectra(spectrum(n, nfft), inv_d_hat, nfft, mf)
+            g, g_hat, dg = self._kernel_and_derivatives(path, theta, mf)
             bad = kernel_diverges(g) | path.unstable(theta)
-            g_hat = spectrum(g, nfft)
-            dn_dd = dn - convolve_spectra(g_hat[:, None, :], spectrum(dd, nfft), nfft, mf)
-            dg = convolve_spectra(inv_d_hat[:, None, :], spectrum(dn_dd, nfft), nfft, mf)
             u_hat = np.stack([self._input_spectrum(j, nfft) for j in members])            # (count, S, f)
             f = g_hat.shape[-1]
             z = convolve_spectra(u_hat[:, None], g_hat.reshape(count, p, 1, f), nfft, mf)  # (count, p, S, mf)

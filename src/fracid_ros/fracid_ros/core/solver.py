@@ -259,7 +259,6 @@ FINE_ITERATIONS = 240    # Levenberg-Marquardt iterations at full resolution
 FINE_STARTS = 3          # best coarse solutions refined at full resolution
 FINE_KEEP = 2            # of them and the seeds, those that go on after KEEP_AFTER iterations
 KEEP_AFTER = 10          # iterations of the local fit before it keeps only the best starts
-RANKING_FACTOR = 4       # the starts are ranked on a grid at least this many times coarser, or not
 DISTINCT_SHARE = 0.01    # of more than two paths, only those further apart than this share of the box
 EMPHASIS_SHARE = 0.01       # a relay window below this share of the energy is also searched weighted up
 REPEAT_GAIN = 0.01          # a repeated global phase goes on while it lowers the cost by this share
@@ -289,9 +288,9 @@ def fit_output(problem: OutputProblem, options, label: str,
        is scored by its projected cost through Gram matrices (:meth:`OutputProblem.pair_costs`).
     2. Batched Levenberg-Marquardt from the ``options.local_starts`` best distinct pairs (and the
        ``seeds``), on a grid of at most :data:`COARSE_GRID` sub-blocks.
-    3. The three best coarse solutions (and the seeds) refined on the full grid; after ten
-       iterations the two best go on (on a long record ranked on a coarser grid,
-       :func:`_ranked_starts`); the best is returned.
+    3. The three best coarse solutions (and the seeds) refined at full resolution
+       (:func:`refine`: on a long record from coarser grids); after ten iterations the two best
+       go on; the best is returned.
     4. The coarse grid checked at that solution: where it leaves more of the signal unexplained
        than the full grid does, its landscape is not the full one's near the minimum (the
        averaged inputs are first-order wrong at every jump: a setpoint step through a PID's
@@ -432,40 +431,10 @@ def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage
         ranked = _distinct(x[ranked], problem.upper() - problem.lower(), ranked)
     finals = [x[k] for k in ranked] + list(seeds or [])
     stage('fine refinement', 0.75)
-    # Not coarse-to-fine (:func:`refine`): from the global phase's starts the first coarser grid
-    # chose the basin, and on the TRMS demo's record it chose a worse one (y2 fit 94.95 against
-    # 95.47 %, g21's static gain +0.38 against -0.86).
-    x, cost, converged = batched_levenberg_marquardt(problem, _ranked_starts(problem, np.array(finals), FINE_KEEP),
-                                                      iterations=FINE_ITERATIONS, tolerance=1e-8, keep=FINE_KEEP)
+    x, cost, converged = refine(problem, np.array(finals), keep=FINE_KEEP)
     best = int(np.argmin(cost))
     return {'x': x[best], 'cost': float(cost[best]), 'converged': bool(converged[best]),
             'start_costs': np.sort(cost)}
-
-
-def _ranked_starts(problem: OutputProblem, starts: np.ndarray, keep: int) -> np.ndarray:
-    """
-    The ``keep`` starts that :func:`batched_levenberg_marquardt` would go on with after
-    :data:`KEEP_AFTER` iterations, ranked on a coarser grid, unchanged; all of them on a short grid.
-
-    The local fit from several starts keeps the best ``keep`` after its first ten iterations;
-    on a long record those iterations of every start cost about half of the fine refinement
-    (the TRMS: up to 8 starts of 11 396 blocks).  The same ten iterations on the coarsest grid
-    of :func:`refine`'s ladder (at least :data:`REFINE_GRID` blocks, and at least
-    :data:`RANKING_FACTOR` times coarser) rank the starts at a fraction of the price: on the
-    TRMS sample bag its eight rankings kept the starts the full grid keeps.  The kept starts
-    then go from where they were, on the full grid, so the full grid, not the coarser one,
-    chooses their basins (from a coarser grid's minima the TRMS's yaw fit fell into another,
-    see :func:`refine`).
-    """
-    factor = _ladder_factor(problem)
-    if factor < RANKING_FACTOR or len(starts) <= keep:
-        # On a grid only twice as coarse, ten iterations of s starts at half the price cost about
-        # what the s - keep starts' ten full-grid iterations would (3 starts: more).
-        return starts
-    grid = problem.coarsened(factor, free_levels=True)
-    _, cost, _ = batched_levenberg_marquardt(grid, starts, iterations=KEEP_AFTER, tolerance=1e-8)
-    problem.evaluations += grid.evaluations
-    return starts[np.sort(np.argsort(cost, kind='stable')[:keep])]
 
 
 def _distinct(x: np.ndarray, span: np.ndarray, index: np.ndarray) -> list:
@@ -593,7 +562,7 @@ def _ladder_factor(problem: OutputProblem) -> int:
     return factor
 
 
-def refine(problem: OutputProblem, starts: np.ndarray, tolerance: float = 1e-8) -> tuple:
+def refine(problem: OutputProblem, starts: np.ndarray, tolerance: float = 1e-8, keep: int | None = None) -> tuple:
     """
     :func:`batched_levenberg_marquardt` at full resolution, started from its minimum on coarser grids.
 
@@ -602,27 +571,37 @@ def refine(problem: OutputProblem, starts: np.ndarray, tolerance: float = 1e-8) 
     sub-blocks (averaged inputs and samples, :meth:`OutputProblem.coarsened`) see the same
     minimum to the square of their block width, so the iterations run there first, from the
     coarsest to the full grid.
-    A record shorter than twice :data:`REFINE_GRID` is refined on its own grid only.
+    A record shorter than twice :data:`REFINE_GRID` is refined on its own grid only.  With
+    ``keep``, only that many of the starts go on after :data:`KEEP_AFTER` iterations on the first
+    grid, and only they are refined on the finer ones.
     Returns ``(x, cost, converged)`` on the full grid.
 
-    It refines starts that are at a minimum already (a hopping minimum on a coarser grid, the
-    mixed structures' seeds from two fits): from the global phase's several starts the first
-    coarser grid chose which basin they fell into.  Measured on the TRMS (11 396 blocks, whose
-    yaw paths' responses correlate 0.998): from those starts, a first grid of 1425 blocks found
-    a y2 minimum 1.5 % lower in cost with g21's static gain +0.39 against -1.52 on the shipped
-    experiment (the linearisation: -1.67), and one of 2849 blocks a worse one (fit 94.95 against
-    95.47 %, g21 +0.38) on the demo's record.
+    It refines a hopping minimum found on a coarser grid, the mixed structures' seeds from two
+    fits, and the global phase's starts (:func:`_fit_on_grid`).  From those the first grid
+    chooses which basin a start falls into: measured on the TRMS (11 396 blocks, whose yaw
+    paths' responses correlate 0.998), a first grid of 1425 blocks found a y2 minimum 1.5 %
+    lower in cost with g21's static gain +0.39 against -1.52 on the shipped experiment (the
+    linearisation: -1.67).  The ladder's first grid is the coarsest of at least
+    :data:`REFINE_GRID` blocks (2849 there).  Against the full grid choosing the basins of the
+    global phase's starts, it found the same y2 minimum on the shipped record (cost 0.063828
+    against 0.063829) and a lower one on a demo's record (0.064685 against 0.064803), with about
+    a quarter of the full-grid evaluations (202 starts evaluated against 756 on the shipped one).
     """
     x = np.atleast_2d(starts)
     factor = _ladder_factor(problem)
     stall = None
     while factor > 1:
         grid = problem.coarsened(factor, free_levels=True)
-        x, _, _ = batched_levenberg_marquardt(grid, x, iterations=FINE_ITERATIONS, tolerance=tolerance, stall=stall)
+        x, cost, _ = batched_levenberg_marquardt(grid, x, iterations=FINE_ITERATIONS, tolerance=tolerance,
+                                                 stall=stall, keep=keep)
         problem.evaluations += grid.evaluations
+        if keep is not None:
+            # the starts kept after KEEP_AFTER iterations (or any that stopped lower before it)
+            x, keep = x[np.sort(np.argsort(cost, kind='stable')[:keep])], None
         # From a coarser grid's minimum the valley is the same: creeping along it is seen sooner.
         factor, stall = factor // 2, REFINE_STALL
-    return batched_levenberg_marquardt(problem, x, iterations=FINE_ITERATIONS, tolerance=tolerance, stall=stall)
+    return batched_levenberg_marquardt(problem, x, iterations=FINE_ITERATIONS, tolerance=tolerance, stall=stall,
+                                       keep=keep)
 
 
 def hop_basins(problem: OutputProblem, fit: dict, seed: int) -> dict:
