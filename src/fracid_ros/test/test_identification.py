@@ -61,6 +61,23 @@ def test_identification_is_deterministic(relay_record):
     assert a.models == b.models
 
 
+def test_an_exact_fit_s_bands_do_not_depend_on_its_rounding(relay_record):
+    # G1's record from the setpoint step: no rest before the window, and the window fitted with
+    # its past unknown; some of those input steps lie so far back that they are nearly
+    # undetermined (the scaled Jacobian's condition about 1e13).  The fit is exact, so its
+    # residuals are rounding: the outputs scaled by 1 + 1e-13 must give the same verdict and the
+    # same standard errors of the gains (they moved between 1 and 5 % of the gain before).
+    record = relay_record('G1')
+    scaled = Record(record.t, record.u, record.y * (1.0 + 1e-13), record.relay, record.t0)
+    a = identify(record, structure='fo1', transient='off')
+    b = identify(scaled, structure='fo1', transient='off')
+    assert a.strategy['y1']['chosen'] == 'window' and any(n.startswith('no rest before the window') for n in a.notes)
+    assert a.fits['y1'].jacobian_condition > 1e12
+    assert a.ok and b.ok
+    for name in ('y1', 'y2'):
+        np.testing.assert_allclose(b.fits[name].gain_relative_error, a.fits[name].gain_relative_error, rtol=0.01)
+
+
 def open_loop_record(u1, u2, ts=0.25, pre=40):
     """Plant G1 driven open loop by given input sequences after `pre` samples of rest."""
     g = [[TransferElement.first_order(12.8, 16.7, 1.0), TransferElement.first_order(-18.9, 21.0, 3.0)],

@@ -5,6 +5,7 @@ from fracid_ros.core.problem import Bounds
 from fracid_ros.core.problem import OutputProblem
 from fracid_ros.core.problem import PathStructure
 from fracid_ros.core.problem import SampleRows
+from fracid_ros.core.statistics import _normal_inverse
 import numpy as np
 import pytest
 
@@ -239,3 +240,13 @@ def test_the_columns_exact_derivatives_are_their_central_differences(structure, 
     # the paths evaluated together give the same numbers
     together = problem.paths_columns_and_derivatives([theta, theta[::-1]])
     np.testing.assert_allclose(together[0][1], dy, rtol=1e-12, atol=1e-14 * np.abs(dy).max())
+
+
+
+def test_the_normal_matrix_is_inverted_from_the_scaled_jacobian_s_singular_values():
+    # where the normal matrix is well conditioned, its own inverse; a column of NaN is refused
+    a = np.random.default_rng(2).standard_normal((50, 4)) * np.array([1.0, 10.0, 0.1, 3.0])
+    np.testing.assert_allclose(_normal_inverse(a, np.linalg.norm(a, axis=0)), np.linalg.inv(a.T @ a), rtol=1e-10)
+    a[:, 3] = np.nan
+    with pytest.raises(np.linalg.LinAlgError):
+        _normal_inverse(a, np.ones(4))

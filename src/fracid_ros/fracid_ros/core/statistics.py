@@ -272,9 +272,14 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
         # that does not hold exactly, a process not quite at rest), not averaged away.
         floor = max(floor, relay_rms)
     try:
-        b_inv = np.linalg.inv(a.T @ a)
-        meat = long_run_covariance(a * rho[:, None], lags)
-        cov = b_inv @ meat @ b_inv + a.shape[0] * floor ** 2 * b_inv
+        b_inv = _normal_inverse(a, scale)
+        # Residuals within the evaluation's precision (an exact fit) are its rounding: their
+        # long-run covariance, through the directions an unknown past leaves nearly undetermined
+        # (b_inv up to 1e26 there), moved a static gain's standard error between 1 and 5 % from
+        # one rounding of the same fit to another.  The precision floor stands for them.
+        cov = a.shape[0] * floor ** 2 * b_inv
+        if relay_rms > precision:
+            cov = cov + b_inv @ long_run_covariance(a * rho[:, None], lags) @ b_inv
         if not np.all(np.isfinite(cov)):
             raise np.linalg.LinAlgError
         se = np.sqrt(np.clip(np.diag(cov), 0, None))
@@ -325,6 +330,28 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
         'systematic': floor, 'columns': q,
         'input_levels': tuple(c[1:] for c in per_path),
     }
+
+
+def _normal_inverse(a: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    r"""
+    :math:`(A^T A)^{-1}` from the singular values of :math:`A` with its columns scaled to unit norm.
+
+    Inverting :math:`A^T A` itself squares the condition number: a record whose unknown past
+    leaves some input-step heights nearly undetermined has :math:`\kappa(A) \approx 10^{13}`, so
+    :math:`\kappa(A^T A)` is beyond double precision (measured on the G1 record logged from the
+    setpoint step, two roundings of the same exact fit: the gain's entry of the inverse 330 and
+    535, and some diagonal entries negative; from the singular values 401 and 400).  From
+    :math:`A D^{-1} = U S V^T`, :math:`(A^T A)^{-1} = D^{-1} V S^{-2} V^T D^{-1}`, each direction
+    accurate to the rounding of :math:`A` itself.  Raises ``LinAlgError`` where a column is a
+    combination of the others.
+    """
+    if not np.all(np.isfinite(a)):
+        raise np.linalg.LinAlgError('non-finite Jacobian')
+    _, s, vt = np.linalg.svd(a / scale, full_matrices=False)
+    if s.size == 0 or not s[-1] > 0:
+        raise np.linalg.LinAlgError('singular Jacobian')
+    v = vt.T / s                                    # V S^-1
+    return (v @ v.T) / np.outer(scale, scale)
 
 
 def gain_columns(problem: OutputProblem, q: int) -> np.ndarray:
