@@ -127,7 +127,10 @@ def test_a_noise_free_record_logged_after_the_step_fits_its_window_with_the_past
     # order 0.7): the loops pass the settling check before the window (drift under 0.1 % of the
     # swing), but the fractional lag still creeps, and a window fitted from a steady state put
     # g11 7 % off.  Fitted again with its past unknown (from the settled fit's solution), the
-    # window holds that creep and every element is within 1 %.
+    # window holds that creep and every element is within 1 %.  The verdict refuses the record for
+    # one band only: with 2.5 s before the window and the inputs before that unknown, the static
+    # gain of the weak cross path g12 is determined to 23 % at the evaluation's precision floor
+    # (an exact fit's band comes from that floor; BENCHMARKS.md section 8).
     spec, columns, info = corpus.draw_case(2035)
     assert spec['noise']['snr_db'] is None and spec['logging'] == 'after'
     from fracid_ros.core.identification import identify
@@ -141,7 +144,8 @@ def test_a_noise_free_record_logged_after_the_step_fits_its_window_with_the_past
     result = identify(record, window=info['window'])
     errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
     assert max(errors.values()) <= 1.0, errors
-    assert result.ok, result.reasons
+    assert len(result.reasons) == 1 and result.reasons[0].startswith(
+        'g12: the frequency response is uncertain by up to') and 'at 0 rad/s' in result.reasons[0], result.reasons
     # The same record with 30 dB noise in the loops keeps the window from its steady state: there
     # the creep is below the noise, and the past's freedom let wrong minima pass the verdict.
     noisy = dict(spec, noise=dict(spec['noise'], snr_db=30.0))
