@@ -469,6 +469,53 @@ def test_a_record_logged_after_the_step_before_the_loops_settle_is_fitted_with_i
     assert result.ok and worst_error(result, truth('G1')) < 0.05
 
 
+def test_a_denser_past_keeps_every_lead_and_halves_the_ratio_between_them():
+    from fracid_ros.core.identification import IdentificationOptions
+    from fracid_ros.core.preparation import denser_past, prepare
+    record = g1_record(t0=150.0)
+    keep = record.t >= 60.0
+    late = Record.from_signals(record.t[keep], record.u[keep], record.y[keep], t0=record.t0)
+    data = prepare(late, IdentificationOptions()).problems['record']
+    past = data.segments[0].past
+    denser = denser_past(data)
+    leads = np.array(denser.segments[0].past)
+    assert set(past) <= set(leads) and len(leads) == 2 * len(past)
+    # a ladder of ratio sqrt 2 from the longest lead, each lead within the rounding to the samples
+    ladder = max(past) / np.sqrt(2.0) ** np.arange(len(leads))
+    np.testing.assert_allclose(leads[::-1], ladder, rtol=0, atol=late.sample_time)
+    assert leads.max() == max(past) and leads.min() < min(past)
+    assert denser.leads == (tuple(leads),) and denser.segments[0].times is data.segments[0].times
+
+
+def test_a_denser_past_holds_more_of_a_fractional_elements_free_response():
+    # A half-order lag remembers its past as a power of time.  The record starts after 40 s of a
+    # slowly varying input; with the model exact, input steps at halves of the span before it
+    # leave 1e-9 of the signal's energy unheld, at ratios of sqrt 2 (their leads include the
+    # others) a million times less.
+    from fracid_ros.core.problem import Bounds, OutputProblem, PathStructure, SampleRows
+    h, m, before = 0.1, 400, 400
+    path = PathStructure('fo1', Bounds(), None, (0.01, 100.0), (0.0, 2.0))
+    theta = np.array([[np.log(3.0), 0.5, 0.2]])
+    u = np.zeros((1, 1, before + m))
+    u[0, 0, :before] = 1.0 + 0.5 * np.sin(0.1 * h * np.arange(-before, 0))
+    u[0, 0, before:] = np.sign(np.sin(0.9 * h * np.arange(m)))
+    longer = OutputProblem(SampleRows(np.zeros(m, int), h * np.arange(before, before + m), np.zeros(m), np.ones(m)),
+                           u, h, [path])
+    truth = longer.columns(0, theta)[0, 0]
+    rows = SampleRows(np.zeros(m, int), h * np.arange(m), truth, np.ones(m))
+
+    def unheld(leads):
+        # the share of the record's energy outside the span of the path's columns and its level
+        problem = OutputProblem(rows, u[:, :, before:], h, [path], steps=np.ones(1, bool), leads=(leads,))
+        a = problem.weighted(problem.columns(0, theta)[0]).T
+        r = problem.wy - a @ np.linalg.lstsq(a, problem.wy, rcond=None)[0]
+        return float(r @ r) / float(truth @ truth)
+    span = m * h
+    halves = unheld(tuple(span / 2 ** k for k in range(8)))
+    root2 = unheld(tuple(span / 2 ** (k / 2) for k in range(16)))
+    assert unheld(()) > 1e-4 and 1e-11 < halves < 1e-8 and root2 < 1e-4 * halves
+
+
 def test_a_step_before_a_segment_gives_the_response_a_longer_record_shows():
     # The step column of a lead L is the response to a unit step L before the segment: the
     # response of the same path on a record that begins L earlier with that step, and so are

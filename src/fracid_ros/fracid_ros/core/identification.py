@@ -51,6 +51,7 @@ from scipy.stats import chi2
 
 from fracid_ros.core.errors import IdentificationError
 from fracid_ros.core.haar import check_resolution
+from fracid_ros.core.preparation import denser_past
 from fracid_ros.core.preparation import inputs_on_finer_grid
 from fracid_ros.core.preparation import prepare
 from fracid_ros.core.preparation import Problem
@@ -604,6 +605,38 @@ def _refit(finer: OutputProblem, problem: OutputProblem, x: np.ndarray, i: int, 
     finer.evaluations += problem.evaluations
     fit = {'x': xs[0], 'cost': float(cost[0]), 'converged': bool(converged[0])}
     return fit, output_statistics(finer, fit['x'], i, data.relay_rows)
+
+
+def _past_densified(candidate: _Candidate, i: int, noise_rms: float) -> tuple[_Candidate, dict | None]:
+    """
+    The chosen fit of an unknown past refitted with twice as many lead times per octave, where
+    the one it has leaves the relay window unexplained; and what was done (None: nothing).
+
+    The input steps before the record hold its free response exactly only for inputs constant
+    between the leads (:func:`~fracid_ros.core.preparation._unknown_past_problem`).  A
+    fractional element remembers its past as a power of time, so a past at halves leaves some of
+    that response unheld, and the models take it up (corpus record 2026000, noise-free: g22's
+    static gain 5 % off, its relay window 5e-5 of the signal unexplained).  The denser past
+    (:func:`~fracid_ros.core.preparation.denser_past`) holds every response the other did, so
+    its refit from the fit's solution lowers the cost; it is kept where it lowers the window's
+    residual by :data:`POLISH_GAIN` at least.  Only from the fit's solution: a search of its own
+    in the freer past found some valleys and lost others (BENCHMARKS.md section 8).
+    """
+    if not _unknown_past(candidate) or _explained(candidate.stats, noise_rms):
+        return candidate, None
+    data = denser_past(candidate.data)
+    problem = candidate.problem.with_leads(data.leads)
+    refit, stats = _refit(problem, candidate.problem, candidate.fit['x'], i, data)
+    info = {'leads': [len(seg.past) for seg in candidate.data.segments],
+            'denser': [len(seg.past) for seg in data.segments],
+            'relay_rms': [candidate.stats['relay_rms'], stats['relay_rms']]}
+    info['used'] = bool(stats['relay_rms'] < (1.0 - POLISH_GAIN) * candidate.stats['relay_rms']
+                        and stats['sse'] <= candidate.stats['sse'])
+    if not info['used']:
+        return candidate, info
+    fit = {**candidate.fit, **refit}
+    return replace(candidate, problem=problem, fit=fit, stats=stats, data=data,
+                   bic=_fit_bic(problem, data, stats)), info
 
 
 def _grid_polished(candidate: _Candidate, i: int, record: Record) -> tuple[_Candidate, int]:
@@ -1197,6 +1230,14 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
         chosen, strategy['mixtures_searched'] = _mixed_searched(chosen, i, options, floor[i], tau_box, delay_box,
                                                                 h, separable)
         chosen, strategy['restarts'] = _restarted(chosen, i, options, floor[i])
+        chosen, densified = _past_densified(chosen, i, floor[i])
+        if densified is not None:
+            strategy['denser_past'] = densified
+            if densified['used']:
+                before, after = densified['relay_rms']
+                notes.append(f'{label}: the inputs before its fit\'s start taken as steps at {max(densified["denser"])} '
+                             f'lead times instead of {max(densified["leads"])} (twice as many per octave), which '
+                             f'lowered what the fit leaves of the relay window from {before:.3g} to {after:.3g} (RMS)')
         chosen, strategy['noise_model'] = _whitened(chosen, i, options, floor[i])
         chosen, strategy['grid_refinement'] = _grid_polished(chosen, i, record)
         strategy['hopped'] = bool(chosen.fit.get('hopped', False))

@@ -611,6 +611,28 @@ def prepare(record: Record, options) -> Prepared:
 PAST_STEPS = 8
 
 
+def denser_past(data: Problem) -> Problem:
+    r"""
+    The same data with twice as many lead times per octave in each unknown past.
+
+    Between consecutive leads :math:`L_k > L_{k+1}` their geometric mean
+    :math:`\sqrt{L_k L_{k+1}}` joins, and one more below the shortest at the same ratio
+    (leads at halves become leads at ratios of :math:`\sqrt 2`), each rounded to the grid.  The
+    leads of before are among them, so the denser past holds every free response the other did.
+    """
+    h_fine = data.h_fine
+
+    def denser(past: tuple) -> tuple:
+        if not past:
+            return past
+        leads = sorted(past, reverse=True)
+        ratio = leads[0] / leads[1] if len(leads) > 1 else 2.0
+        middle = [math.sqrt(a * b) for a, b in zip(leads, leads[1:])] + [leads[-1] / math.sqrt(ratio)]
+        rounded = {round(v / h_fine) * h_fine for v in middle}
+        return tuple(sorted(set(past) | {v for v in rounded if v > 0.0}))
+    return replace(data, segments=tuple(replace(seg, past=denser(seg.past)) for seg in data.segments))
+
+
 def _unknown_past_problem(record: Record, start: float, length: float, m_window: int, h: float,
                           ratio: int, blocks: int, kind: str = 'record') -> Problem:
     r"""

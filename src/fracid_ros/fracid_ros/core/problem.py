@@ -741,6 +741,11 @@ class OutputProblem:
         return OutputProblem(self.rows, self.inputs, self.h, self.paths, self.static, self.levels, self.steps,
                              coefficients, self.tied, self.leads, self.decays)
 
+    def with_leads(self, leads) -> 'OutputProblem':
+        """The same problem with other lead times (s) of its segments' free input steps (:meth:`_step_rows`)."""
+        return OutputProblem(self.rows, self.inputs, self.h, self.paths, self.static, self.levels, self.steps,
+                             self.whitening, self.tied, leads, self.decays)
+
     def gains(self, *responses: np.ndarray) -> np.ndarray:
         """Weighted least-squares gains for batches of responses, one batch per path: shape (p, n)."""
         with np.errstate(over='ignore', invalid='ignore'):
