@@ -395,6 +395,27 @@ def test_the_noise_floor_takes_white_noise_on_any_stamps_and_not_a_relay_oscilla
     assert noise_floor(u, np.arange(500) * 0.25)[0] == pytest.approx(noise_floor(u)[0])
 
 
+def test_the_noise_floor_does_not_take_a_relay_cycle_of_a_few_samples_for_noise():
+    # A loop whose relay cycle is four samples long (the sampling sets it) over a slow decay:
+    # the fourth differences pass the cycle almost whole; the samples' own annihilating filter
+    # does not, with or without white noise on top.  White noise alone keeps the differences'
+    # estimate.
+    from fracid_ros.core.statistics import noise_floor
+    rng = np.random.default_rng(5)
+    n = 400
+    k = np.arange(n)
+    cycle = 1e-4 * np.array([1.0, 0.45, -1.2, -0.95])[k % 4] + 2e-4 * np.exp(-k / 60.0) + 1.7
+    clean = noise_floor(cycle[:, None], 0.156 * k)[0]
+    differences = np.median(np.abs(np.convolve(cycle, [1, -4, 6, -4, 1], 'valid'))) / (0.6745 * np.sqrt(70))
+    assert differences > 0.3 * cycle.std() and clean < 1e-6 * cycle.std()
+    sigma = 2e-6
+    noisy = noise_floor((cycle + sigma * rng.standard_normal(n))[:, None])[0]
+    assert noisy == pytest.approx(sigma, rel=0.3)
+    white = rng.standard_normal((n, 2)) * [1.0, 3.0]
+    fourth = [np.convolve(white[:, c], [1, -4, 6, -4, 1], 'valid') / np.sqrt(70) for c in range(2)]
+    np.testing.assert_allclose(noise_floor(white), np.median(np.abs(fourth), axis=1) / 0.6745, rtol=1e-12)
+
+
 def test_the_whitened_criterion_is_the_prediction_error_through_the_noise_model():
     m, a = 400, 0.8
     value = np.sin(0.05 * np.arange(m))

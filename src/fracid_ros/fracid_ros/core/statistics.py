@@ -43,6 +43,8 @@ EXACT_FIT_PERCENT = 99.99            # a fit this close leaves nothing for a ric
 RESIDUAL_FLOOR = 1e-4                # of the relay window's RMS deviation: the least systematic error assumed
 NOISE_DIFFERENCE_ORDER = 4           # of the divided differences that estimate white noise (noise_floor)
 NOISE_FREE = 1e-3                    # white noise below this fraction of the signal: a noise-free record
+NOISE_FILTER_TAPS = 9                # of the samples' own annihilating filter (noise_floor)
+OSCILLATION_SHARE = 0.5              # that filter's estimate replaces the differences' below this share of it
 BAND_PROBABILITY = 0.95
 BAND_POINTS = 48                     # frequencies of a band in the result
 
@@ -124,11 +126,38 @@ def noise_floor(record_y: np.ndarray, t: np.ndarray | None = None) -> np.ndarray
     0.01-0.04 %; on white noise at 20 and 30 dB, 17 of 20 outputs within 10 % of the true
     level against 16 with k = 2, the worst 31 % high against 50 %), and on
     stamps jittering by 20 % the plain difference of the samples leaves a first-order term
-    :math:`(h_1 - h_2) \dot y` (0.80 % where the uniform twin of the record gave 0.23 %).  A
-    response with content near the Nyquist frequency (a loop oscillating at a few samples a
-    period) is still taken for noise, in part.
+    :math:`(h_1 - h_2) \dot y` (0.80 % where the uniform twin of the record gave 0.23 %).
+
+    A loop that oscillates at a few samples a period (a relay whose limit cycle the sampling
+    sets) passes the differences almost whole.  Where they put the noise at
+    :data:`NOISE_FREE` of the signal or more, the samples' own annihilating filter is taken too:
+    the eigenvector :math:`w` of the smallest eigenvalue of the lagged samples' Gram matrix
+    (:data:`NOISE_FILTER_TAPS` taps), which annihilates any sum of fewer exponentials and
+    sinusoids than its taps (Pisarenko 1973), and the median of :math:`|w \cdot y|` (the relay's
+    switches are a few rows of many).  It replaces the differences' estimate where it is below
+    :data:`OSCILLATION_SHARE` of it: on white noise the two agree to 10-25 % (the filter, fitted
+    to the noise, reads it a little low), on a noise-free corpus record oscillating at 4 samples
+    a period the differences read 70 % of the relay window's RMS as noise and the filter 4e-7; on
+    corpus records at 20 dB that oscillate so, the differences read 4 to 33 times the noise and
+    the filter 0.7 to 5 times it.
     """
     y = np.asarray(record_y, dtype=float)
+    floor = _differences_floor(y, t)
+    rms = np.std(y, axis=0) if len(y) else np.zeros(y.shape[1])
+    taps = NOISE_FILTER_TAPS
+    for c in np.flatnonzero(floor >= NOISE_FREE * rms):
+        if len(y) < 4 * taps:
+            break
+        lagged = np.lib.stride_tricks.sliding_window_view(y[:, c] - y[:, c].mean(), taps)
+        _, vectors = np.linalg.eigh(lagged.T @ lagged)
+        own = float(np.median(np.abs(lagged @ vectors[:, 0]))) / 0.6745
+        if own < OSCILLATION_SHARE * floor[c]:
+            floor[c] = own
+    return floor
+
+
+def _differences_floor(y: np.ndarray, t: np.ndarray | None) -> np.ndarray:
+    """The noise's standard deviation per output from the k-th divided differences (:func:`noise_floor`)."""
     k = NOISE_DIFFERENCE_ORDER
     n = len(y) - k
     if n < 1:
