@@ -1235,8 +1235,9 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
             strategy['denser_past'] = densified
             if densified['used']:
                 before, after = densified['relay_rms']
-                notes.append(f'{label}: the inputs before its fit\'s start taken as steps at {max(densified["denser"])} '
-                             f'lead times instead of {max(densified["leads"])} (twice as many per octave), which '
+                notes.append(f'{label}: the inputs before its fit\'s start taken as steps at '
+                             f'{max(densified["denser"])} lead times instead of {max(densified["leads"])} '
+                             f'(twice as many per octave), which '
                              f'lowered what the fit leaves of the relay window from {before:.3g} to {after:.3g} (RMS)')
         chosen, strategy['noise_model'] = _whitened(chosen, i, options, floor[i])
         chosen, strategy['grid_refinement'] = _grid_polished(chosen, i, record)
