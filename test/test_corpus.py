@@ -168,3 +168,39 @@ def test_the_double_pole_of_a_record_also_searches_its_relay_window_weighted_up(
     errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
     assert max(errors.values()) <= 0.1, errors
     assert result.ok, result.reasons
+
+
+def test_a_relay_cycle_of_four_samples_is_not_taken_for_noise():
+    # Corpus record 2155 (noise-free, P loops, no setpoint steps, 319 samples): both relays
+    # cycle in four samples, which the fourth differences read as noise (70 % of y2's window
+    # RMS), so y2's fit counted as explained and was not searched again (g21 418 % off).  The
+    # samples' own annihilating filter reads the record as noise-free; hopping finds y2's valley.
+    spec, columns, info = corpus.draw_case(2155)
+    from fracid_ros.core.identification import identify
+    from fracid_ros.core.metrics import frequency_error
+    from fracid_ros.core.statistics import noise_floor
+    record = corpus.to_record(columns)
+    window = (record.t >= info['schedule']['t0']) & (record.t < info['schedule']['t0'] + info['window'])
+    assert all(noise_floor(record.y[window], record.t[window]) < 1e-6 * record.y[window].std(axis=0))
+    result = identify(record, window=info['window'])
+    assert result.strategy['y2']['hopped'], result.strategy['y2']
+    errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
+    assert max(errors.values()) <= 5.0, errors
+    assert not result.ok and result.reasons                 # its bands: a short record, no steps
+
+
+def test_an_unknown_past_left_unexplained_is_refitted_with_a_denser_past():
+    # Corpus record 2063 (noise-free, PI loops, logged after a staggered step, the relays in
+    # before the loops settled): y1's fit from the past at halves left 5.9e-5 of its relay
+    # window; with twice as many leads per octave 2.5e-6, and the worst e_f 0.195 -> 0.023 %.
+    spec, columns, info = corpus.draw_case(2063)
+    from fracid_ros.core.identification import identify
+    from fracid_ros.core.metrics import frequency_error
+    result = identify(corpus.to_record(columns), window=info['window'])
+    denser = result.strategy['y1']['denser_past']
+    assert denser['used'] and denser['denser'][0] == 2 * denser['leads'][0], denser
+    assert denser['relay_rms'][1] < 0.1 * denser['relay_rms'][0], denser
+    assert any('lead times instead of' in n for n in result.notes)
+    errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
+    assert max(errors.values()) <= 0.1, errors
+    assert result.ok, result.reasons
