@@ -189,10 +189,12 @@ def test_a_relay_cycle_of_four_samples_is_not_taken_for_noise():
     assert not result.ok and result.reasons                 # its bands: a short record, no steps
 
 
+@pytest.mark.slow
 def test_an_unknown_past_left_unexplained_is_refitted_with_a_denser_past():
     # Corpus record 2063 (noise-free, PI loops, logged after a staggered step, the relays in
     # before the loops settled): y1's fit from the past at halves left 5.9e-5 of its relay
     # window; with twice as many leads per octave 2.5e-6, and the worst e_f 0.195 -> 0.023 %.
+    # 54 s: with FRACID_SLOW=1 only, to keep the suite within the CI's time.
     spec, columns, info = corpus.draw_case(2063)
     from fracid_ros.core.identification import identify
     from fracid_ros.core.metrics import frequency_error
