@@ -47,7 +47,7 @@ import time
 from typing import Callable
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import chdtri
 
 from fracid_ros.core.errors import IdentificationError
 from fracid_ros.core.haar import check_resolution
@@ -710,7 +710,7 @@ def _agreement(record_fit: _Candidate, window_fit: _Candidate) -> dict:
     n_rows = max(1, window_fit.stats['relay_rows_used'])
     p = len(window_fit.problem.paths) + window_fit.problem.size
     n_eff = max(window_fit.stats['n_eff'], p + 1.0)
-    allowed = cost_window * max(1.0 + chi2.ppf(AGREEMENT_PROBABILITY, p) / n_eff, 1.0 + AGREEMENT_MARGIN)
+    allowed = cost_window * max(1.0 + chdtri(p, 1.0 - AGREEMENT_PROBABILITY) / n_eff, 1.0 + AGREEMENT_MARGIN)
     floor = (AGREEMENT_FLOOR * window_fit.stats['relay_signal_rms']) ** 2 * n_rows
     ratio = cost_record / cost_window if cost_window > 0 else math.inf
     return {'agree': bool(cost_record <= allowed + floor), 'cost_ratio': float(ratio),
@@ -1067,7 +1067,7 @@ def _whitened(candidate: _Candidate, i: int, options: IdentificationOptions, noi
                        f'autoregression\'s innovations, at most {COLOURED_GAIN:g})')
         return candidate, info
     p = len(candidate.problem.paths) + candidate.problem.size
-    allowed = min(raw_cost(candidate) + chi2.ppf(AGREEMENT_PROBABILITY, p) * first['peak'],
+    allowed = min(raw_cost(candidate) + chdtri(p, 1.0 - AGREEMENT_PROBABILITY) * first['peak'],
                   (1.0 + AGREEMENT_MARGIN) * raw_cost(candidate))
     info['output_error_cost_ratio'] = raw_cost(best) / max(raw_cost(candidate), 1e-300)
     info['allowed_ratio'] = float(allowed / max(raw_cost(candidate), 1e-300))

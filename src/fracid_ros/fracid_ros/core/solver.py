@@ -26,11 +26,12 @@ import math
 from typing import Callable
 
 import numpy as np
-from scipy.stats import qmc
 
 from fracid_ros.core.errors import IdentificationError
 from fracid_ros.core.problem import OutputProblem
 from fracid_ros.core.problem import solve_batch
+from fracid_ros.core.sobol import scale
+from fracid_ros.core.sobol import sobol_points
 
 
 def fd_steps(problem: OutputProblem) -> np.ndarray:
@@ -364,8 +365,8 @@ def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage
     n_cand = options.candidates or 512
     thetas, responses = [], []
     for j, path in enumerate(coarse.paths):
-        sampler = qmc.Sobol(path.size, scramble=True, seed=options.seed + 7919 * j + 104729 * int(label[1:]))
-        theta = path.feasible(qmc.scale(sampler.random(n_cand), path.lower, path.upper))
+        unit = sobol_points(path.size, n_cand, seed=options.seed + 7919 * j + 104729 * int(label[1:]))
+        theta = path.feasible(scale(unit, path.lower, path.upper))
         r = np.concatenate([coarse.responses(j, chunk) for chunk in np.array_split(theta, max(1, n_cand // 128))])
         thetas.append(theta)
         responses.append(r)

@@ -32,11 +32,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import chdtri
 
 from fracid_ros.core.metrics import phase_crossover
 from fracid_ros.core.problem import OutputProblem
-from fracid_ros.core.solver import fd_steps
 
 WHITENESS_LAGS = 20
 EXACT_FIT_PERCENT = 99.99            # a fit this close leaves nothing for a richer structure
@@ -65,7 +64,7 @@ def ljung_box(residual: np.ndarray, first_lag: int) -> tuple[float, float]:
         return 0.0, math.inf
     rho = np.array([float(e[k:] @ e[:-k]) / denom for k in lags])
     q = float(n * (n + 2) * np.sum(rho ** 2 / (n - lags)))
-    return q, float(chi2.ppf(0.99, lags.size))
+    return q, float(chdtri(lags.size, 0.01))
 
 
 def autocorrelation(e: np.ndarray, lags: int) -> np.ndarray:
@@ -215,30 +214,6 @@ def noise_autoregression(residuals: list, max_order: int) -> dict:
             'residual_variance': v0, 'peak': peak}
 
 
-def _two_sided_jacobian(fun, x: np.ndarray, steps: np.ndarray, lower, upper) -> np.ndarray:
-    """
-    Central differences evaluated as one batch; one-sided where a side leaves the box or the
-    model's stable region (an optimum on the edge of stability is common for a lightly damped
-    resonance), zero where neither side is usable.
-    """
-    n = len(x)
-    xs = np.repeat(x[None, :], 2 * n, axis=0)
-    xs[np.arange(n), np.arange(n)] += steps
-    xs[n + np.arange(n), np.arange(n)] -= steps
-    f = fun(np.vstack([x[None], np.clip(xs, lower, upper)]))
-    f0, up, down = f[0], f[1:n + 1], f[n + 1:]
-    up_ok = np.all(np.isfinite(up), -1) & (x + steps <= upper)
-    down_ok = np.all(np.isfinite(down), -1) & (x - steps >= lower)
-    jac = np.zeros((n, f0.size))
-    both = up_ok & down_ok
-    jac[both] = (up[both] - down[both]) / (2 * steps[both, None])
-    only_up = up_ok & ~down_ok
-    jac[only_up] = (up[only_up] - f0) / steps[only_up, None]
-    only_down = down_ok & ~up_ok
-    jac[only_down] = (f0 - down[only_down]) / steps[only_down, None]
-    return jac.T
-
-
 def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, relay_rows: np.ndarray) -> dict:
     """Gains, levels, fitted response, long-run covariance, conditioning and residual tests at the optimum."""
     thetas = problem.split(x)
@@ -261,18 +236,13 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
     mask = w > 0
     resid_all = problem.target - yhat
     resid = resid_all[mask]
-    # Jacobian of yhat in (K1, theta1, c1, ..., Kn, thetan, cn), the linear coefficients free again.
-    steps = fd_steps(problem)
+    # Jacobian of yhat in (K1, theta1, c1, ..., Kn, thetan, cn), the linear coefficients free again;
+    # the nonlinear parameters' columns from the kernels' exact derivatives, as in the local fit
+    # (central differences took 2 n + 1 evaluations of every path, a tenth of a G2 fit).
     offsets = problem.offsets
-
-    def yhat_batch(xs):
-        parts = problem.split(xs)
-        out = np.einsum('c,pcr->pr', per_path[0], problem.columns(0, parts[0]))
-        for j in range(1, n_paths):
-            out = out + np.einsum('c,pcr->pr', per_path[j], problem.columns(j, parts[j]))
-        return out
-
-    jac_theta = _two_sided_jacobian(yhat_batch, x, steps, problem.lower(), problem.upper())
+    derivatives = problem.paths_columns_and_derivatives([theta[None] for theta in thetas])
+    jac_theta = np.concatenate([np.einsum('c,ckr->rk', per_path[j], dy[0])
+                                for j, (_, dy) in enumerate(derivatives)], axis=1)
     jac = np.column_stack([block for j in range(n_paths)
                            for block in (cols[j][0], jac_theta[:, offsets[j]:offsets[j + 1]], cols[j][1:].T)])
     # the criterion's rows: weighted, through the noise model's inverse if it has one, levels out
@@ -477,7 +447,7 @@ def _radius(jac: np.ndarray, cov: np.ndarray) -> np.ndarray:
     c_ii = np.einsum('wi,ij,wj->w', im, cov, im)
     c_ri = np.einsum('wi,ij,wj->w', re, cov, im)
     lam = 0.5 * (c_rr + c_ii) + np.sqrt(0.25 * (c_rr - c_ii) ** 2 + c_ri ** 2)
-    return np.sqrt(chi2.ppf(BAND_PROBABILITY, 2) * np.clip(lam, 0, None))
+    return np.sqrt(chdtri(2, 1.0 - BAND_PROBABILITY) * np.clip(lam, 0, None))
 
 
 def band_radius(path, gain: float, theta: np.ndarray, cov: np.ndarray, w: np.ndarray) -> np.ndarray:
