@@ -42,13 +42,13 @@ def test_a_record_of_the_corpus_is_identified_or_refused_with_a_reason(seed):
 
 def test_basin_hopping_takes_a_fit_out_of_a_wrong_valley_to_the_true_model():
     # Corpus record 2102 (noise-free, a P loop logged before a common step, slow lightly damped
-    # g11 with a 7 s delay beside a fractional g12 with a 36 s one): from the scrambling of seed
-    # 2 the global search leaves y1 unexplained in a valley next to the truth's, and hopping
-    # around that solution finds the true model (seeds 0, 1 and 4 find it directly).
+    # g11 with a 7 s delay beside a fractional g12 with a 36 s one): the global search ends with
+    # y1 at 3.3 % unexplained in a valley next to the truth's (g11 and g12 136 and 112 % off);
+    # hopping around that solution finds the true model.
     spec, columns, info = corpus.draw_case(2102)
     from fracid_ros.core.identification import identify
     from fracid_ros.core.metrics import frequency_error
-    result = identify(corpus.to_record(columns), window=info['window'], seed=2)
+    result = identify(corpus.to_record(columns), window=info['window'])
     assert result.strategy['y1']['hopped'], result.strategy
     errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
     assert max(errors.values()) <= 1.0, errors
@@ -174,8 +174,7 @@ def test_a_relay_cycle_of_four_samples_is_not_taken_for_noise():
     # Corpus record 2155 (noise-free, P loops, no setpoint steps, 319 samples): both relays
     # cycle in four samples, which the fourth differences read as noise (70 % of y2's window
     # RMS), so y2's fit counted as explained and was not searched again (g21 418 % off).  The
-    # samples' own annihilating filter reads the record as noise-free, and y2's fit is held to
-    # that (with the default scrambling it finds y2's valley; from seed 2 it is refused at 156 %).
+    # samples' own annihilating filter reads the record as noise-free; hopping finds y2's valley.
     spec, columns, info = corpus.draw_case(2155)
     from fracid_ros.core.identification import identify
     from fracid_ros.core.metrics import frequency_error
@@ -184,7 +183,7 @@ def test_a_relay_cycle_of_four_samples_is_not_taken_for_noise():
     window = (record.t >= info['schedule']['t0']) & (record.t < info['schedule']['t0'] + info['window'])
     assert all(noise_floor(record.y[window], record.t[window]) < 1e-6 * record.y[window].std(axis=0))
     result = identify(record, window=info['window'])
-    assert result.strategy['y2']['noise_model']['why'] == 'the record has no measurable noise', result.strategy['y2']
+    assert result.strategy['y2']['hopped'], result.strategy['y2']
     errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
     assert max(errors.values()) <= 5.0, errors
     assert not result.ok and result.reasons                 # its bands: a short record, no steps

@@ -30,8 +30,6 @@ import numpy as np
 from fracid_ros.core.errors import IdentificationError
 from fracid_ros.core.problem import OutputProblem
 from fracid_ros.core.problem import solve_batch
-from fracid_ros.core.sobol import scale
-from fracid_ros.core.sobol import sobol_points
 
 
 def fd_steps(problem: OutputProblem) -> np.ndarray:
@@ -363,10 +361,15 @@ def _fit_on_grid(problem: OutputProblem, options, label: str, seeds: list, stage
     # fit 93 -> 82 %); the full-resolution refinement frees them.
     coarse = problem.coarsened(factor, free_levels=False)
     n_cand = options.candidates or 512
+    # Imported here: scipy.stats takes 0.35-0.55 s to import, which every process that imports
+    # the core (the tuner, the recorder, `fracid --help`) paid and only a fit needs.  A generator
+    # of the same sequence without it moved every fit's candidates, and with them the sample TRMS
+    # bag's y2 into a worse minimum (BENCHMARKS.md section 8, "Another generator of the points").
+    from scipy.stats import qmc
     thetas, responses = [], []
     for j, path in enumerate(coarse.paths):
-        unit = sobol_points(path.size, n_cand, seed=options.seed + 7919 * j + 104729 * int(label[1:]))
-        theta = path.feasible(scale(unit, path.lower, path.upper))
+        sampler = qmc.Sobol(path.size, scramble=True, seed=options.seed + 7919 * j + 104729 * int(label[1:]))
+        theta = path.feasible(qmc.scale(sampler.random(n_cand), path.lower, path.upper))
         r = np.concatenate([coarse.responses(j, chunk) for chunk in np.array_split(theta, max(1, n_cand // 128))])
         thetas.append(theta)
         responses.append(r)

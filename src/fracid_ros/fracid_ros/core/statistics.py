@@ -215,29 +215,27 @@ def noise_autoregression(residuals: list, max_order: int) -> dict:
             'residual_variance': v0, 'peak': peak}
 
 
-def _two_sided_jacobian(fun, x: np.ndarray, steps: np.ndarray, lower, upper, columns: list) -> np.ndarray:
+def _two_sided_jacobian(fun, x: np.ndarray, steps: np.ndarray, lower, upper) -> np.ndarray:
     """
-    Central differences in the parameters ``columns`` of ``x``, evaluated as one batch; one-sided
-    where a side leaves the box or the model's stable region (an optimum on the edge of
-    stability is common for a lightly damped resonance), zero where neither side is usable.
+    Central differences evaluated as one batch; one-sided where a side leaves the box or the
+    model's stable region (an optimum on the edge of stability is common for a lightly damped
+    resonance), zero where neither side is usable.
     """
-    n = len(columns)
-    cols = np.asarray(columns)
-    h = steps[cols]
+    n = len(x)
     xs = np.repeat(x[None, :], 2 * n, axis=0)
-    xs[np.arange(n), cols] += h
-    xs[n + np.arange(n), cols] -= h
+    xs[np.arange(n), np.arange(n)] += steps
+    xs[n + np.arange(n), np.arange(n)] -= steps
     f = fun(np.vstack([x[None], np.clip(xs, lower, upper)]))
     f0, up, down = f[0], f[1:n + 1], f[n + 1:]
-    up_ok = np.all(np.isfinite(up), -1) & (x[cols] + h <= upper[cols])
-    down_ok = np.all(np.isfinite(down), -1) & (x[cols] - h >= lower[cols])
+    up_ok = np.all(np.isfinite(up), -1) & (x + steps <= upper)
+    down_ok = np.all(np.isfinite(down), -1) & (x - steps >= lower)
     jac = np.zeros((n, f0.size))
     both = up_ok & down_ok
-    jac[both] = (up[both] - down[both]) / (2 * h[both, None])
+    jac[both] = (up[both] - down[both]) / (2 * steps[both, None])
     only_up = up_ok & ~down_ok
-    jac[only_up] = (up[only_up] - f0) / h[only_up, None]
+    jac[only_up] = (up[only_up] - f0) / steps[only_up, None]
     only_down = down_ok & ~up_ok
-    jac[only_down] = (f0 - down[only_down]) / h[only_down, None]
+    jac[only_down] = (f0 - down[only_down]) / steps[only_down, None]
     return jac.T
 
 
@@ -263,28 +261,18 @@ def output_statistics(problem: OutputProblem, x: np.ndarray, output_index: int, 
     mask = w > 0
     resid_all = problem.target - yhat
     resid = resid_all[mask]
-    # Jacobian of yhat in (K1, theta1, c1, ..., Kn, thetan, cn), the linear coefficients free again:
-    # the nonlinear parameters' columns from the kernels' exact derivatives, as in the local fit
-    # (central differences of every parameter took 2 n + 1 evaluations of every path).
+    # Jacobian of yhat in (K1, theta1, c1, ..., Kn, thetan, cn), the linear coefficients free again.
+    steps = fd_steps(problem)
     offsets = problem.offsets
-    joint = np.zeros((problem.size, resid_all.size))
-    derivatives = problem.paths_columns_and_derivatives([theta[None] for theta in thetas])
-    for j, (_, dy) in enumerate(derivatives):
-        problem.scatter(np.einsum('c,ckr->kr', per_path[j], dy[0]), j, joint)
-    jac_theta = joint.T
-    # A delay's operator interpolates between blocks: its derivative jumps at every block
-    # boundary, where a delay often sits (a simulated plant's, a fit's on an exact record).
-    # There the exact derivative is one side's (measured on G1's record: 0.5 times the central
-    # difference across the boundary), and the band's linearisation takes the central one.
-    delays = sorted({int(problem.slots(j)[path.names.index('delay')])
-                     for j, path in enumerate(problem.paths) if 'delay' in path.names})
-    if delays:
-        def yhat_batch(xs):
-            parts = problem.split(xs)
-            return sum(np.einsum('c,pcr->pr', per_path[j], problem.columns(j, parts[j])) for j in range(n_paths))
 
-        jac_theta[:, delays] = _two_sided_jacobian(yhat_batch, x, fd_steps(problem), problem.lower(),
-                                                   problem.upper(), delays)
+    def yhat_batch(xs):
+        parts = problem.split(xs)
+        out = np.einsum('c,pcr->pr', per_path[0], problem.columns(0, parts[0]))
+        for j in range(1, n_paths):
+            out = out + np.einsum('c,pcr->pr', per_path[j], problem.columns(j, parts[j]))
+        return out
+
+    jac_theta = _two_sided_jacobian(yhat_batch, x, steps, problem.lower(), problem.upper())
     jac = np.column_stack([block for j in range(n_paths)
                            for block in (cols[j][0], jac_theta[:, offsets[j]:offsets[j + 1]], cols[j][1:].T)])
     # the criterion's rows: weighted, through the noise model's inverse if it has one, levels out
