@@ -649,8 +649,8 @@ def main() -> int:
             summary = summarise(rows)
             summary['elapsed_s'] = time.perf_counter() - began
             args.json.write_text(json.dumps({'date': time.strftime('%Y-%m-%d'), 'seed': args.seed,
-                                             'count': args.count, 'done': len(rows), 'summary': summary,
-                                             'rows': rows}, indent=1, default=float) + '\n')
+                                             'count': args.count, 'done': len(rows), 'options': options,
+                                             'summary': summary, 'rows': rows}, indent=1, default=float) + '\n')
     if pool is not None:
         pool.close()
     summary = summarise(rows)
