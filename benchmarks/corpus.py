@@ -601,6 +601,8 @@ def main() -> int:
     parser.add_argument('--noise-model', choices=('auto', 'off'), help="the identification's noise_model option")
     parser.add_argument('--fit-seed', type=int, metavar='N',
                         help="the identification's seed option (its Sobol scrambling): how much the results owe to one")
+    parser.add_argument('--candidates', type=int, metavar='N',
+                        help="the identification's candidates option (Sobol points per path in the screening)")
     parser.add_argument('--summarise', type=Path, nargs='+', metavar='JSON',
                         help='identify nothing: the summary of the rows of these corpus JSON files, and by logging')
     args = parser.parse_args()
@@ -618,6 +620,8 @@ def main() -> int:
         options['noise_model'] = args.noise_model
     if args.fit_seed is not None:
         options['seed'] = args.fit_seed
+    if args.candidates is not None:
+        options['candidates'] = args.candidates
     if args.cases is not None:
         # A row's seed is its case seed times 1000 plus the draw that gave a usable record.
         earlier = [row for path in args.cases for row in json.loads(path.read_text())['rows']]

@@ -65,6 +65,7 @@ from fracid_ros.core.record import STAMP_JITTER_NOTE
 from fracid_ros.core.solver import batched_levenberg_marquardt
 from fracid_ros.core.solver import double_pole_seeds
 from fracid_ros.core.solver import FINE_ITERATIONS
+from fracid_ros.core.solver import FINE_KEEP
 from fracid_ros.core.solver import fit_output
 from fracid_ros.core.solver import hop_basins
 from fracid_ros.core.solver import refine
@@ -1003,6 +1004,42 @@ def _restarted(candidate: _Candidate, i: int, options: IdentificationOptions,
     return best, ran
 
 
+def _nested_refit(candidate: _Candidate, fitted: dict, i: int, options: IdentificationOptions,
+                  tau_box: tuple, delay_box: tuple) -> tuple[_Candidate, dict | None]:
+    r"""
+    The chosen fit of output i, or the uniform double pole refitted from it where the double
+    pole's own search ended above it; and what was done (``strategy['nested_refit']``).
+
+    The double pole :math:`\tau_1^{l_1} s^{l_1} + \tau_2^{l_2} s^{l_2} + 1` holds the single pole
+    (its second term small), so every structure with single-pole paths is nested in the uniform
+    double pole, and the double pole's minimum can cost no more than theirs (up to the box,
+    which keeps its second time constant off zero).  A double-pole fit that leaves more than the
+    chosen fit did is a search that missed its valley, whatever the residual says: on the
+    noise-free corpus record 2071000 (y2: g21 an integer second order, g22 a fractional double
+    pole) the double pole's search, on one Sobol scrambling in three, ended above the mixture
+    ``fo2/fo1`` (sum of squares 1.2e-6), which was chosen with g22 17 % off; the double pole
+    refitted from it (:func:`~fracid_ros.core.solver.double_pole_seeds`) reached the true valley
+    (7.9e-10).  The refit is kept where its BIC is lower.
+    """
+    double = fitted.get(candidate.kind, {}).get('fo2')
+    mixed = 'fo2' in candidate.structure.split('/') and 'fo1' in candidate.structure.split('/')
+    if options.structure != 'auto' or not mixed or (double is not None
+                                                     and double.stats['sse'] <= candidate.stats['sse']):
+        return candidate, None
+    target = (double.problem if double is not None
+              else _output_problem(candidate.data, i, 'fo2', options, tau_box, delay_box))
+    seeds = _spread(double_pole_seeds(candidate.fit['x'], candidate.problem, target, tau_box), MAX_DOUBLE_POLE_SEEDS)
+    x, cost, converged = refine(target, np.array(seeds), tolerance=1e-8, keep=FINE_KEEP)
+    best = int(np.argmin(cost))
+    fit = {'x': x[best], 'cost': float(cost[best]), 'converged': bool(converged[best])}
+    problem, fit, stats = _refine_until_precise(target, fit, i, candidate.data)
+    trial = _Candidate(candidate.kind, 'fo2', problem, fit, stats, _fit_bic(problem, candidate.data, stats),
+                       candidate.data)
+    used = trial.bic < _rescored(candidate)
+    done = {'from': candidate.structure, 'sse': [candidate.stats['sse'], stats['sse']], 'used': bool(used)}
+    return (trial if used else candidate), done
+
+
 def _whitened(candidate: _Candidate, i: int, options: IdentificationOptions, noise_rms: float) -> tuple:
     r"""
     The chosen fit of output i refitted by prediction error through a noise model, or as it is;
@@ -1230,6 +1267,9 @@ def identify(record: Record, options: IdentificationOptions | None = None, *,
         chosen, strategy['mixtures_searched'] = _mixed_searched(chosen, i, options, floor[i], tau_box, delay_box,
                                                                 h, separable)
         chosen, strategy['restarts'] = _restarted(chosen, i, options, floor[i])
+        chosen, nested = _nested_refit(chosen, fitted, i, options, tau_box, delay_box)
+        if nested is not None:
+            strategy['nested_refit'] = nested
         chosen, densified = _past_densified(chosen, i, floor[i])
         if densified is not None:
             strategy['denser_past'] = densified
