@@ -72,6 +72,25 @@ def test_an_output_whose_paths_differ_in_structure_is_searched_as_the_mixture():
     assert not result.ok and any(r.startswith('g12: the frequency response is uncertain') for r in result.reasons)
 
 
+def test_a_double_pole_search_that_ends_above_a_mixture_it_nests_is_refitted_from_the_mixture():
+    # Corpus record 2071 (noise-free, PI loops logged before the relays, no step), searched from
+    # the Sobol scrambling of seed 1: y2's single pole fits to 99.99 %, so its double pole is not
+    # searched, and the mixture fo2/fo1 found by the global search of the mixtures (sum of
+    # squares 1.2e-6) puts g22, a fractional double pole, 17 % off.  The uniform double pole
+    # nests the mixture; refitted from it, it reaches the true valley (7.9e-10).
+    spec, columns, info = corpus.draw_case(2071)
+    assert spec['noise']['snr_db'] is None and spec['plant']['elements']['g22']['family'] == 'fo2'
+    from fracid_ros.core.identification import identify, IdentificationOptions
+    from fracid_ros.core.metrics import frequency_error
+    result = identify(corpus.to_record(columns), window=info['window'], options=IdentificationOptions(seed=1))
+    nested = result.strategy['y2']['nested_refit']
+    assert nested['from'] == 'fo2/fo1' and nested['used'] and nested['sse'][1] < 1e-3 * nested['sse'][0], nested
+    assert result.fits['y2'].structure == 'fo2'
+    errors = {g: frequency_error(result.models[g], info['truth'][g], info['w_c'][g]) for g in corpus.ELEMENTS}
+    assert max(errors.values()) <= 1.0, errors
+    assert not result.ok and result.reasons                 # no step: the static gains' bands say so
+
+
 def test_a_record_whose_window_cannot_determine_the_model_keeps_the_record_fit_and_refuses_it():
     # Corpus record 2111 (20 dB in the loops, PI loops logged before staggered steps): over the
     # relay window u1 and u2 move together (corr -0.997), so the window fit of y1 explains the

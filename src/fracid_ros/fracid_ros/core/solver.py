@@ -666,11 +666,12 @@ def double_pole_seeds(x: np.ndarray, source: OutputProblem, target: OutputProble
     :math:`\tau^l s^l + 1` is the double pole with :math:`\tau_1 = \tau`, :math:`l_1 = l` and a
     second term :math:`(\tau_2 s)^{l_2}` as small as the box allows, or with the single pole as
     the highest term and a small lower one; the combinations over the paths are returned.  A
-    path that is a single pole in ``target`` too (a lag of a pair) keeps its parameters.
+    path that is a single pole in ``target`` too (a lag of a pair), or a double pole in
+    ``source`` already (a mixture's), keeps its parameters.
     """
     per_path = []
     for j, theta in enumerate(source.split(x)):
-        if target.paths[j].structure != 'fo2':
+        if target.paths[j].structure != 'fo2' or source.paths[j].structure == 'fo2':
             per_path.append([[float(v) for v in theta]])
             continue
         log_tau, order = float(theta[0]), float(theta[1])
