@@ -250,3 +250,30 @@ def test_the_normal_matrix_is_inverted_from_the_scaled_jacobian_s_singular_value
     a[:, 3] = np.nan
     with pytest.raises(np.linalg.LinAlgError):
         _normal_inverse(a, np.ones(4))
+
+
+def test_a_mixture_embedded_in_the_uniform_double_pole_keeps_its_double_pole_and_nears_its_single_one():
+    # The uniform double pole nests a mixture (identification._nested_refit): the mixture's
+    # double-pole path is carried over as it is, its single-pole path embedded two ways.
+    m, h = 2048, 0.05
+    t = h * np.arange(1, m + 1)
+    inputs = np.zeros((1, 2, m))
+    inputs[0, 0] = np.sign(np.sin(2 * np.pi * t / 7.3))
+    inputs[0, 1] = np.sign(np.sin(2 * np.pi * t / 11.9 + 1.0))
+    rows = SampleRows(np.zeros(m, int), t, np.zeros(m), np.ones(m))
+    box = ((0.05, 50.0), (0.0, 2.0))
+    single, double = (PathStructure(kind, Bounds(), None, *box) for kind in ('fo1', 'fo2'))
+    mixture = OutputProblem(rows, inputs, h, [double, single], levels=np.ones(1, bool))
+    uniform = OutputProblem(rows, inputs, h, [double, double], levels=np.ones(1, bool))
+    own = np.array([np.log(3.0), np.log(1.5), 0.7, 0.6, 0.4])     # log tau1, log tau2, order1, gap, delay
+    lag = np.array([np.log(5.0), 1.1, 0.7])                        # log tau, order, delay
+    seeds = solver.double_pole_seeds(mixture.join([own, lag]), mixture, uniform, box[0])
+    assert len(seeds) == 2
+    lag_response = mixture.responses(1, lag[None])[0]
+    for seed in seeds:
+        first, second = uniform.split(seed)
+        np.testing.assert_array_equal(first, own)
+        assert second[-1] == lag[-1]                                # the delay carried over
+        embedded = uniform.responses(1, second[None])[0]
+        # the small term moves the response, but not beyond a start's reach
+        assert np.linalg.norm(embedded - lag_response) < 0.25 * np.linalg.norm(lag_response)

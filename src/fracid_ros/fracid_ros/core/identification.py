@@ -1019,7 +1019,11 @@ def _nested_refit(candidate: _Candidate, fitted: dict, i: int, options: Identifi
     pole) the double pole's search, on one Sobol scrambling in three, ended above the mixture
     ``fo2/fo1`` (sum of squares 1.2e-6), which was chosen with g22 17 % off; the double pole
     refitted from it (:func:`~fracid_ros.core.solver.double_pole_seeds`) reached the true valley
-    (7.9e-10).  The refit is kept where its BIC is lower.
+    (7.9e-10).  On 2133001 (y1: g11 an integer, g12 a fractional double pole), from the same
+    scrambling, the double pole's search ended at 0.077 against the mixture's 9.8e-6; refitted
+    from the mixture, 2.5e-13, and the record's worst e_f went from 31.8 to 0.15 %.  Where the
+    single pole fitted to :data:`EXACT_FIT_PERCENT` the double pole was never searched, and the
+    mixture is refitted the same way.  The refit is kept where its BIC is lower.
     """
     double = fitted.get(candidate.kind, {}).get('fo2')
     mixed = 'fo2' in candidate.structure.split('/') and 'fo1' in candidate.structure.split('/')
