@@ -1014,16 +1014,16 @@ def _nested_refit(candidate: _Candidate, fitted: dict, i: int, options: Identifi
     (its second term small), so every structure with single-pole paths is nested in the uniform
     double pole, and the double pole's minimum can cost no more than theirs (up to the box,
     which keeps its second time constant off zero).  A double-pole fit that leaves more than the
-    chosen fit did is a search that missed its valley, whatever the residual says: on the
-    noise-free corpus record 2071000 (y2: g21 an integer second order, g22 a fractional double
-    pole) the double pole's search, on one Sobol scrambling in three, ended above the mixture
-    ``fo2/fo1`` (sum of squares 1.2e-6), which was chosen with g22 17 % off; the double pole
-    refitted from it (:func:`~fracid_ros.core.solver.double_pole_seeds`) reached the true valley
-    (7.9e-10).  On 2133001 (y1: g11 an integer, g12 a fractional double pole), from the same
-    scrambling, the double pole's search ended at 0.077 against the mixture's 9.8e-6; refitted
-    from the mixture, 2.5e-13, and the record's worst e_f went from 31.8 to 0.15 %.  Where the
-    single pole fitted to :data:`EXACT_FIT_PERCENT` the double pole was never searched, and the
-    mixture is refitted the same way.  The refit is kept where its BIC is lower.
+    chosen fit did, or none where a mixture is chosen, is a search that missed its valley,
+    whatever the residual says.  On the noise-free corpus record 2071000 (y2: g21 an integer
+    second order, g22 a fractional double pole), from two Sobol scramblings of three, the single
+    pole fitted to :data:`EXACT_FIT_PERCENT`, so the double pole was not searched, and the
+    mixture ``fo2/fo1`` found by the mixtures' global search (sum of squares 1.2e-6) was kept
+    with g22 17 % off; the double pole refitted from it
+    (:func:`~fracid_ros.core.solver.double_pole_seeds`) reached the true valley (7.9e-10).  On
+    2133001 (y1: g11 an integer, g12 a fractional double pole), seed 1, the double pole's search
+    ended at 0.077 against the mixture's 9.8e-6; refitted from the mixture, 2.5e-13, and the
+    record's worst e_f went from 31.8 to 0.15 %.  The refit is kept where its BIC is lower.
     """
     double = fitted.get(candidate.kind, {}).get('fo2')
     mixed = 'fo2' in candidate.structure.split('/') and 'fo1' in candidate.structure.split('/')
