@@ -1016,7 +1016,7 @@ def _nested_refit(candidate: _Candidate, fitted: dict, i: int, options: Identifi
     which keeps its second time constant off zero).  A double-pole fit that leaves more than the
     chosen fit did, or none where a mixture is chosen, is a search that missed its valley,
     whatever the residual says.  On the noise-free corpus record 2071000 (y2: g21 an integer
-    second order, g22 a fractional double pole), from two Sobol scramblings of three, the single
+    second order, g22 a fractional double pole), from the Sobol scrambling of seed 1, the single
     pole fitted to :data:`EXACT_FIT_PERCENT`, so the double pole was not searched, and the
     mixture ``fo2/fo1`` found by the mixtures' global search (sum of squares 1.2e-6) was kept
     with g22 17 % off; the double pole refitted from it
